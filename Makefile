@@ -1,0 +1,37 @@
+# Two commands do all set-up on a fresh machine:  make run   and   make test
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell sha1sum requirements.txt | cut -c1-12)
+BUILD_STAMP := install/.built
+SOURCES := $(shell find sph_ros config -type f -not -path '*/__pycache__/*') setup.py setup.cfg package.xml
+# DDS discovery stays on this machine
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+
+.PHONY: run test build bench clean
+
+$(STAMP): requirements.txt
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	touch $(VENV)/COLCON_IGNORE
+	rm -f $(VENV)/.installed-* && touch $@
+
+$(BUILD_STAMP): $(STAMP) $(SOURCES)
+	source $(VENV)/bin/activate && colcon --log-base log build
+	touch $@
+
+build: $(BUILD_STAMP)
+
+run: build
+	source $(VENV)/bin/activate && source install/setup.bash && install/sph_ros/lib/sph_ros/simulate --scene dam_break_3d --seconds 3
+
+test: build
+	source $(VENV)/bin/activate && source install/setup.bash && cd test && python -m pytest -q -p no:cacheprovider .
+
+bench: build
+	source $(VENV)/bin/activate && source install/setup.bash && install/sph_ros/lib/sph_ros/bench --particles 20000
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,23 @@
+# Defaults every scene extends: model.md table 5.1 (Kelager 2006, 3D water).
+# Not runnable by itself (no fluid_blocks). Units in the comments.
+description: model.md table 5.1 defaults
+dim: 3
+fluid:
+  rest_density: 998.29      # ρ₀, kg/m³
+  particle_mass: 0.02       # m, kg
+  support_radius: 0.0457    # h, m (≈ 20 neighbours)
+  viscosity: 3.5            # μ, Pa·s
+  surface_tension: 0.0728   # σ, N/m
+  surface_threshold: 7.065  # l, 1/m (on |n|)
+  stiffness: 3.0            # k, m²/s² (the thesis's "J")
+  restitution: 0.0          # c_R, 0 = perfectly inelastic walls
+  # gravity defaults to (0, 0, −9.82) m/s²; a scene may give it with dim components
+terms:
+  viscosity: true
+  surface_tension: true
+time_step:
+  mode: adaptive            # fixed | adaptive
+  dt: 0.01                  # s: the fixed step, or the largest adaptive step
+  cfl_factor: 0.4           # λ in Δt ≤ λ h/(c + |v|max)
+  dt_min: 1.0e-6            # s: the adaptive step never goes below this
+max_particles: 200000       # hard cap; adding beyond it is refused with an error

@@ -1,0 +1,145 @@
+"""Benchmark: run a scene headless and print one JSON object of figures.
+
+    python -m sph_ros.bench --scene dam_break_3d --particles 20000 --steps 200
+
+Besides the run itself it measures, in the same process and on the same state
+(so the ratios hold on a noisy machine):
+- the thesis's O(n²) all-pairs evaluation against the grid at a small N;
+- the force pass with each optional term switched off, i.e. what a scene saves
+  by not running surface tension or viscosity.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numba
+import numpy as np
+
+from .scene import load_scene
+from .solver import Solver, forces
+from .solver.kernels import kernel_constants
+
+
+def _best_of(fn, repeats):
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def scene_with_particles(scene_name, particles):
+    """The scene, scaled so that it holds about ``particles`` particles (None: as written)."""
+    scene = load_scene(scene_name)
+    if particles is None:
+        return scene
+    n0 = Solver(scene).n
+    return scene.scaled((particles / n0) ** (1.0 / scene.dim))
+
+
+def force_pass_costs(solver, repeats=5):
+    """Seconds of one force pass with all terms, without surface tension, without viscosity
+    and without both, on the solver's current state (the pass is re-run, state unchanged)."""
+    fl, kc, n = solver.fluid, kernel_constants(solver.dim, solver.fluid.support_radius), solver.n
+    out = np.empty_like(solver._accel)
+
+    def run(visc, st):
+        forces.accelerations(solver._position, solver._velocity, solver._pressure_term,
+                             solver._volume, solver._density, n, solver._neighbour_list,
+                             solver._stride, solver._neighbour_count, fl.support_radius,
+                             fl.particle_mass, kc.poly6, kc.spiky, kc.viscosity_laplacian,
+                             float(solver.dim), fl.viscosity, fl.surface_tension,
+                             fl.surface_threshold, visc, st, solver._forcing_vector(), out)
+    costs = {}
+    for label, visc, st in (("all_terms", True, True), ("no_surface_tension", True, False),
+                            ("no_viscosity", False, True), ("pressure_only", False, False)):
+        run(visc, st)
+        costs[label] = _best_of(lambda: run(visc, st), repeats)
+    return costs
+
+
+def all_pairs_ratio(scene_name, particles=2000, repeats=3):
+    """Particle evaluations per second of the grid and of the thesis's all-pairs loops
+    (density + forces) on the same state of ``particles`` particles."""
+    solver = Solver(scene_with_particles(scene_name, particles))
+    solver.advance(0.02)
+    fl, kc, n = solver.fluid, kernel_constants(solver.dim, solver.fluid.support_radius), solver.n
+    density, pressure = np.empty(n), np.empty(n)
+    pressure_term, volume, accel = np.empty(n), np.empty(n), np.empty((n, 3))
+    pos, vel, ids = solver.positions.copy(), solver.velocities.copy(), solver.particle_ids.copy()
+
+    def all_pairs():
+        forces.all_pairs_density_pressure(pos, n, fl.support_radius, fl.particle_mass, kc.poly6,
+                                          fl.rest_density, fl.stiffness, density, pressure,
+                                          pressure_term, volume)
+        forces.all_pairs_accelerations(pos, vel, pressure_term, volume, density, n,
+                                       fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
+                                       kc.viscosity_laplacian, float(solver.dim), fl.viscosity,
+                                       fl.surface_tension, fl.surface_threshold,
+                                       solver.uses_viscosity, solver.uses_surface_tension,
+                                       solver._forcing_vector(), accel)
+    all_pairs()
+    t_all = _best_of(all_pairs, repeats)
+    t_grid = _best_of(lambda: solver._evaluate(0.0), repeats)
+    # the same physics both ways: compare particle by particle (rows may be reordered)
+    by_id_all, by_id_grid = np.empty_like(accel), np.empty_like(accel)
+    by_id_all[ids], by_id_grid[solver.particle_ids] = accel, solver.accelerations
+    return {"particles": n, "all_pairs_evaluations_per_s": n / t_all,
+            "grid_evaluations_per_s": n / t_grid, "grid_speedup": t_all / t_grid,
+            "max_accel_difference_m_s2": float(np.abs(by_id_all - by_id_grid).max())}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", default="dam_break_3d", help="scene name or YAML path")
+    p.add_argument("--particles", type=int, default=None, help="scale the scene to about this many")
+    p.add_argument("--steps", type=int, default=200, help="time steps to time")
+    p.add_argument("--warmup", type=float, default=0.05, help="simulated seconds before timing")
+    p.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
+    p.add_argument("--all-pairs-particles", type=int, default=2000)
+    p.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    args = p.parse_args(argv)
+    if args.threads:
+        numba.set_num_threads(args.threads)
+    t0 = time.perf_counter()
+    solver = Solver(scene_with_particles(args.scene, args.particles))
+    solver.step()
+    compile_s = time.perf_counter() - t0
+    solver.advance(args.warmup)
+    for key in solver.pass_seconds:
+        solver.pass_seconds[key] = 0.0
+    t_sim0 = solver.time
+    t0 = time.perf_counter()
+    pairs = 0
+    for _ in range(args.steps):
+        solver.step()
+        pairs += int(solver.neighbour_counts.sum())
+    wall = time.perf_counter() - t0
+    sim = solver.time - t_sim0
+    result = {
+        "scene": solver.scene.name, "dim": solver.dim, "particles": solver.n, "steps": args.steps,
+        "sim_time_s": sim, "wall_s": wall, "compile_s": compile_s,
+        "particle_steps_per_s": solver.n * args.steps / wall,
+        "neighbour_pairs_per_s": pairs / wall,
+        "mean_neighbours": float(solver.neighbour_counts.mean()),
+        "realtime_factor": sim / wall, "mean_dt_s": sim / args.steps,
+        "threads": numba.get_num_threads(),
+        "pass_ms_per_step": {k: 1e3 * v / args.steps for k, v in solver.pass_seconds.items()},
+        "force_pass_ms_by_terms": {k: 1e3 * v for k, v in force_pass_costs(solver).items()},
+        "thesis_all_pairs": all_pairs_ratio(args.scene, args.all_pairs_particles),
+        "numba": numba.__version__, "numpy": np.__version__,
+    }
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

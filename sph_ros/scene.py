@@ -1,0 +1,221 @@
+"""Scenes: YAML files in ``config/scenes`` turned into a typed, validated ``Scene``.
+
+A scene file may ``extends:`` another (by name or relative path) and overrides
+its keys; ``defaults.yaml`` holds model.md's table 5.1. Every key is checked:
+an unknown or misspelt key, a wrong type or an out-of-range value is a
+``SceneError`` that names the key and the file it came from.
+
+Coordinates are in the tank frame (REP-103: metres, z up): the tank spans
+[0, size] on each axis. 2D scenes live in the x–z plane (y = 0) and give
+sizes and corners as [x, z].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .solver.parameters import FLUID_PARAMETERS, FluidParameters
+
+
+class SceneError(ValueError):
+    """A scene file or override that cannot be used, with the key and file at fault."""
+
+
+@dataclass(frozen=True)
+class TimeStepSettings:
+    """``mode`` "fixed" steps by ``dt`` (s) exactly; "adaptive" takes the largest step the
+    explicit limits allow, scaled by ``cfl_factor`` λ, clipped to [``dt_min``, ``dt``]."""
+
+    mode: str = "adaptive"
+    dt: float = 0.01
+    cfl_factor: float = 0.4
+    dt_min: float = 1.0e-6
+
+
+@dataclass(frozen=True)
+class FluidBlock:
+    """An axis-aligned box of fluid between corners ``min`` and ``max`` (m, 3 components)."""
+
+    min: tuple
+    max: tuple
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the solver needs to build the initial state (SI units)."""
+
+    name: str
+    source: str
+    description: str
+    dim: int
+    tank_size: tuple                     # (Lx, Ly, Lz) m; Ly = 0 in 2D
+    blocks: tuple                        # FluidBlock, ...
+    fluid: FluidParameters
+    viscosity_enabled: bool = True
+    surface_tension_enabled: bool = True
+    time_step: TimeStepSettings = field(default_factory=TimeStepSettings)
+    max_particles: int = 200_000
+
+    def scaled(self, factor: float) -> "Scene":
+        """The same scene with tank and blocks scaled by ``factor`` (more particles, same fluid)."""
+        def s(v):
+            return tuple(c * factor for c in v)
+        return Scene(self.name, self.source, self.description, self.dim, s(self.tank_size),
+                     tuple(FluidBlock(s(b.min), s(b.max)) for b in self.blocks), self.fluid,
+                     self.viscosity_enabled, self.surface_tension_enabled, self.time_step,
+                     max(self.max_particles, int(self.max_particles * factor ** self.dim)))
+
+
+SCHEMA = {
+    "extends": str,
+    "description": str,
+    "dim": int,
+    "tank": {"size": list},
+    "fluid_blocks": list,
+    "fluid": {**{name: float for name in FLUID_PARAMETERS}, "gravity": list},
+    "terms": {"viscosity": bool, "surface_tension": bool},
+    "time_step": {"mode": str, "dt": float, "cfl_factor": float, "dt_min": float},
+    "max_particles": int,
+}
+BLOCK_SCHEMA = {"min": list, "max": list}
+
+
+def scene_directory() -> Path:
+    """``config/scenes`` of the installed package (ament index), else of the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        installed = Path(get_package_share_directory("sph_ros")) / "config" / "scenes"
+        if installed.is_dir():
+            return installed
+    except Exception:  # not installed through colcon, or no ament index: use the source tree
+        pass
+    return Path(__file__).resolve().parent.parent / "config" / "scenes"
+
+
+def available_scenes():
+    """Names of the runnable scenes shipped in ``config/scenes``."""
+    return sorted(p.stem for p in scene_directory().glob("*.yaml") if p.stem != "defaults")
+
+
+def _resolve(name_or_path, relative_to=None) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml"):
+        if not p.is_absolute() and relative_to is not None and (relative_to / p).exists():
+            p = relative_to / p
+        if not p.exists():
+            raise SceneError(f"scene file {p} does not exist")
+        return p.resolve()
+    candidate = scene_directory() / f"{name_or_path}.yaml"
+    if not candidate.exists():
+        raise SceneError(f"unknown scene {name_or_path!r}; available: {', '.join(available_scenes())}")
+    return candidate
+
+
+def _check_keys(data, schema, where, source):
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: {where or 'the scene'} must be a mapping, got {type(data).__name__}")
+    for key, value in data.items():
+        path = f"{where}.{key}" if where else str(key)
+        if key not in schema:
+            raise SceneError(f"{source}: unknown key {path!r} (allowed here: {', '.join(schema)})")
+        expected = schema[key]
+        if isinstance(expected, dict):
+            _check_keys(value, expected, path, source)
+        elif expected is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise SceneError(f"{source}: {path} must be a number, got {value!r}")
+        elif expected is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise SceneError(f"{source}: {path} must be an integer, got {value!r}")
+        elif not isinstance(value, expected):
+            raise SceneError(f"{source}: {path} must be a {expected.__name__}, got {value!r}")
+
+
+def _merge(base, over):
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _read(path: Path, seen=()):
+    """The file's mapping merged over what it extends; each key remembers its file."""
+    if path in seen:
+        raise SceneError(f"{path}: 'extends' forms a cycle through {', '.join(map(str, seen))}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise SceneError(f"{path}: not valid YAML: {exc}") from None
+    _check_keys(data, SCHEMA, "", path)
+    if "extends" in data:
+        base = _read(_resolve(data["extends"], path.parent), seen + (path,))
+        data = _merge(base, {k: v for k, v in data.items() if k != "extends"})
+    return data
+
+
+def _vector(value, n, key, source):
+    if not isinstance(value, list) or len(value) != n or not all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in value):
+        raise SceneError(f"{source}: {key} must be a list of {n} finite numbers, got {value!r}")
+    return tuple(float(c) for c in value)
+
+
+def _to_3d(v, dim):
+    return v if dim == 3 else (v[0], 0.0, v[1])
+
+
+def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
+    """Load a scene by name (``config/scenes/NAME.yaml``) or path, with optional
+    ``overrides``: a nested mapping of the same keys as the file (e.g.
+    ``{"fluid": {"viscosity": 0.5}}``), checked the same way."""
+    path = _resolve(name_or_path)
+    data = _read(path)
+    source = str(path)
+    if overrides:
+        _check_keys(overrides, SCHEMA, "", "overrides")
+        data = _merge(data, overrides)
+        source = f"{path} (with overrides)"
+    dim = data.get("dim", 3)
+    if dim not in (2, 3):
+        raise SceneError(f"{source}: dim must be 2 or 3, got {dim!r}")
+    if "tank" not in data or "size" not in data["tank"]:
+        raise SceneError(f"{source}: tank.size is required")
+    tank = _to_3d(_vector(data["tank"]["size"], dim, "tank.size", source), dim)
+    if any(tank[k] <= 0 for k in (0, 2)) or (dim == 3 and tank[1] <= 0):
+        raise SceneError(f"{source}: tank.size must be positive, got {data['tank']['size']!r}")
+    blocks = []
+    for k, block in enumerate(data.get("fluid_blocks", [])):
+        _check_keys(block, BLOCK_SCHEMA, f"fluid_blocks[{k}]", source)
+        lo = _to_3d(_vector(block.get("min"), dim, f"fluid_blocks[{k}].min", source), dim)
+        hi = _to_3d(_vector(block.get("max"), dim, f"fluid_blocks[{k}].max", source), dim)
+        axes = (0, 1, 2) if dim == 3 else (0, 2)
+        if not all(0.0 <= lo[a] < hi[a] <= tank[a] for a in axes):
+            raise SceneError(f"{source}: fluid_blocks[{k}] must satisfy 0 ≤ min < max ≤ tank.size")
+        blocks.append(FluidBlock(lo, hi))
+    if not blocks:
+        raise SceneError(f"{source}: a scene needs at least one entry in fluid_blocks")
+    fluid_data = dict(data.get("fluid", {}))
+    if "gravity" in fluid_data:
+        fluid_data["gravity"] = _to_3d(_vector(fluid_data["gravity"], dim, "fluid.gravity", source), dim)
+    try:
+        fluid = FluidParameters(**fluid_data)
+    except ValueError as exc:
+        raise SceneError(f"{source}: fluid: {exc}") from None
+    ts = TimeStepSettings(**data.get("time_step", {}))
+    if ts.mode not in ("fixed", "adaptive"):
+        raise SceneError(f"{source}: time_step.mode must be 'fixed' or 'adaptive', got {ts.mode!r}")
+    if not (0.0 < ts.dt_min <= ts.dt <= 1.0) or not (0.0 < ts.cfl_factor <= 1.0):
+        raise SceneError(f"{source}: time_step needs 0 < dt_min ≤ dt ≤ 1 s and 0 < cfl_factor ≤ 1")
+    terms = data.get("terms", {})
+    max_particles = data.get("max_particles", 200_000)
+    if max_particles < 1:
+        raise SceneError(f"{source}: max_particles must be positive, got {max_particles}")
+    return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
+                 tank_size=tank, blocks=tuple(blocks), fluid=fluid,
+                 viscosity_enabled=terms.get("viscosity", True),
+                 surface_tension_enabled=terms.get("surface_tension", True),
+                 time_step=TimeStepSettings(ts.mode, float(ts.dt), float(ts.cfl_factor), float(ts.dt_min)),
+                 max_particles=max_particles)

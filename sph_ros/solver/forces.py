@@ -1,0 +1,190 @@
+"""Density, pressure and accelerations (model.md 4.16–4.33), as gather loops.
+
+Every loop runs over particles i in ``prange`` and writes only row i of its
+outputs, so threads never race and the result does not depend on the thread
+count. The physics of one pair lives in ``_pair_terms`` and of one particle in
+``_acceleration``; the grid loops and the thesis's all-pairs loops (kept as the
+O(n²) baseline of the benchmark) both call them.
+
+Arrays: ``position``, ``velocity``, ``accel`` are (capacity, 3) float64 in m,
+m/s, m/s²; ``density`` kg/m³ (2D: kg/m² per metre); ``pressure`` Pa. 2D scenes
+live in the x–z plane (y = 0), so the 3-component formulas serve both.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from .kernels import (poly6, poly6_gradient_factor, poly6_laplacian, spiky_gradient_factor,
+                      viscosity_laplacian)
+from .neighbours import axis_window, particle_cell, row_range
+
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # never 'nnan'/'ninf': NaN must stay detectable
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True)
+def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, mass, c_poly6,
+                     rest_density, stiffness, density, pressure, pressure_term, volume,
+                     neighbour_list, stride, neighbour_count):
+    """ρ_i = Σ_j m W_poly6 (4.17, j = i included) and p_i = k (ρ_i − ρ₀) (4.24).
+
+    Also stores p_i/ρ_i² and m/ρ_i (what the force pass needs of each neighbour)
+    and the neighbours found: row i's first ``neighbour_count[i]`` entries of
+    ``neighbour_list[i*stride:]`` (i itself included). A count above ``stride``
+    means the list overflowed; the caller then grows it and calls again."""
+    h2 = h * h
+    for i in prange(n):
+        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
+        xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
+        count = 0
+        base = i * stride
+        for z in range(*axis_window(cz, nz, reach)):
+            for y in range(*axis_window(cy, ny, reach)):
+                lo, hi = row_range(cell_start, cx, y, z, nx, ny, reach)
+                for j in range(lo, hi):
+                    # branch-free append: every candidate is written, only a hit advances
+                    # the count (a branch here mispredicts on most hits and costs 1.4×)
+                    dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+                    neighbour_list[base + min(count, stride - 1)] = j
+                    count += (dx * dx + dy * dy + dz * dz) < h2
+        total = 0.0
+        for c in range(min(count, stride)):
+            j = neighbour_list[base + c]
+            dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+            total += poly6(dx * dx + dy * dy + dz * dz, h2, 1.0)
+        rho = mass * c_poly6 * total
+        density[i] = rho
+        pressure[i] = stiffness * (rho - rest_density)
+        pressure_term[i] = pressure[i] / (rho * rho)
+        volume[i] = mass / rho
+        neighbour_count[i] = count
+
+
+@njit(inline="always", cache=True)
+def _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume,
+                h, h2, mass, c_poly6, c_spiky, c_visc, dim, use_viscosity, use_surface_tension):
+    """Contributions of neighbour j to particle i (r = x_i − x_j, r² < h²).
+
+    Returns (pressure acceleration, Σ (v_j − v_i) m/ρ_j ∇²W_visc, colour gradient
+    Σ m/ρ_j ∇W_poly6, colour Laplacian Σ m/ρ_j ∇²W_poly6); the j = i term adds
+    only to the colour Laplacian, which needs it to vanish inside the fluid."""
+    r = math.sqrt(r2)
+    # symmetric pressure force (4.19) divided by ρ_i: −Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W_spiky
+    g = -mass * (pressure_term[i] + pressure_term[j]) * spiky_gradient_factor(r, h, c_spiky)
+    pax, pay, paz = g * dx, g * dy, g * dz
+    vx = vy = vz = 0.0
+    if use_viscosity:
+        w = volume[j] * viscosity_laplacian(r, h, c_visc)
+        vx = w * (velocity_est[j, 0] - velocity_est[i, 0])
+        vy = w * (velocity_est[j, 1] - velocity_est[i, 1])
+        vz = w * (velocity_est[j, 2] - velocity_est[i, 2])
+    nx = ny = nz = lap = 0.0
+    if use_surface_tension:
+        gc = volume[j] * poly6_gradient_factor(r2, h2, c_poly6)
+        nx, ny, nz = gc * dx, gc * dy, gc * dz
+        lap = volume[j] * poly6_laplacian(r2, h2, c_poly6, dim)
+    return pax, pay, paz, vx, vy, vz, nx, ny, nz, lap
+
+
+@njit(inline="always", cache=True)
+def _acceleration(i, position, density, sums, viscosity, surface_tension, threshold,
+                  forcing, accel):
+    """a_i = (f^p + f^v + f^g + f^s + f^user)/ρ_i (4.16) from the pair sums.
+
+    ``forcing`` (float64[13], see ``Solver._forcing_vector``): gravity (3, m/s²),
+    body acceleration (3, m/s²), swirl angular acceleration α (rad/s²) about the
+    vertical axis through (x, y) (m), vortex centre x, y and radius (m) and
+    strength (m/s²)."""
+    pax, pay, paz, vx, vy, vz, nx, ny, nz, lap = sums
+    rho = density[i]
+    ax = pax + viscosity * vx / rho + forcing[0] + forcing[3]
+    ay = pay + viscosity * vy / rho + forcing[1] + forcing[4]
+    az = paz + viscosity * vz / rho + forcing[2] + forcing[5]
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if surface_tension > 0.0 and norm >= threshold and norm > 0.0:
+        # f^s = −σ ∇²c n/|n| (4.32), only near the surface (4.33)
+        s = -surface_tension * lap / (norm * rho)
+        ax += s * nx
+        ay += s * ny
+        az += s * nz
+    # swirl of the whole fluid: α ẑ × (x − axis)
+    rx, ry = position[i, 0] - forcing[7], position[i, 1] - forcing[8]
+    ax -= forcing[6] * ry
+    ay += forcing[6] * rx
+    # vortex: tangential push inside a vertical cylinder, strongest at half its radius
+    if forcing[12] != 0.0:
+        qx, qy = position[i, 0] - forcing[9], position[i, 1] - forcing[10]
+        d = math.sqrt(qx * qx + qy * qy)
+        if 0.0 < d < forcing[11]:
+            u = d / forcing[11]
+            w = forcing[12] * 4.0 * u * (1.0 - u) / d
+            ax -= w * qy
+            ay += w * qx
+    accel[i, 0], accel[i, 1], accel[i, 2] = ax, ay, az
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True)
+def accelerations(position, velocity_est, pressure_term, volume, density, n, neighbour_list,
+                  stride, neighbour_count, h, mass, c_poly6, c_spiky, c_visc, dim,
+                  viscosity, surface_tension, threshold, use_viscosity, use_surface_tension,
+                  forcing, accel):
+    """Accelerations of all particles over the neighbour lists of ``density_pressure``;
+    ``velocity_est`` holds the velocities at this time (for viscosity). Writes ``accel``."""
+    h2 = h * h
+    for i in prange(n):
+        xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = 0.0
+        base = i * stride
+        for c in range(neighbour_count[i]):
+            j = neighbour_list[base + c]
+            dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+            t = _pair_terms(i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz, velocity_est,
+                            pressure_term, volume, h, h2, mass, c_poly6, c_spiky, c_visc, dim,
+                            use_viscosity, use_surface_tension)
+            s0 += t[0]; s1 += t[1]; s2 += t[2]; s3 += t[3]; s4 += t[4]  # noqa: E702
+            s5 += t[5]; s6 += t[6]; s7 += t[7]; s8 += t[8]; s9 += t[9]  # noqa: E702
+        _acceleration(i, position, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
+                      viscosity, surface_tension, threshold, forcing, accel)
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True)
+def all_pairs_density_pressure(position, n, h, mass, c_poly6, rest_density, stiffness,
+                               density, pressure, pressure_term, volume):
+    """The thesis's O(n²) density: every particle tests every other one."""
+    h2 = h * h
+    for i in prange(n):
+        total = 0.0
+        for j in range(n):
+            dx = position[i, 0] - position[j, 0]
+            dy = position[i, 1] - position[j, 1]
+            dz = position[i, 2] - position[j, 2]
+            total += poly6(dx * dx + dy * dy + dz * dz, h2, 1.0)
+        rho = mass * c_poly6 * total
+        density[i] = rho
+        pressure[i] = stiffness * (rho - rest_density)
+        pressure_term[i] = pressure[i] / (rho * rho)
+        volume[i] = mass / rho
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True)
+def all_pairs_accelerations(position, velocity_est, pressure_term, volume, density, n,
+                            h, mass, c_poly6, c_spiky, c_visc, dim, viscosity, surface_tension,
+                            threshold, use_viscosity, use_surface_tension, forcing, accel):
+    """The thesis's O(n²) force loop, same physics as ``accelerations``."""
+    h2 = h * h
+    for i in prange(n):
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = 0.0
+        for j in range(n):
+            dx = position[i, 0] - position[j, 0]
+            dy = position[i, 1] - position[j, 1]
+            dz = position[i, 2] - position[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < h2:
+                t = _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume,
+                                h, h2, mass, c_poly6, c_spiky, c_visc, dim,
+                                use_viscosity, use_surface_tension)
+                s0 += t[0]; s1 += t[1]; s2 += t[2]; s3 += t[3]; s4 += t[4]  # noqa: E702
+                s5 += t[5]; s6 += t[6]; s7 += t[7]; s8 += t[8]; s9 += t[9]  # noqa: E702
+        _acceleration(i, position, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
+                      viscosity, surface_tension, threshold, forcing, accel)

@@ -1,0 +1,156 @@
+"""Uniform-grid neighbour search with a counting sort by cell.
+
+The tank [0, L] is cut into cells no smaller than h/R (R = ``reach``), so all
+neighbours of a particle lie within R cells of its own along each axis.
+Each step the particles are counting-sorted by cell and every per-particle
+array is permuted into that order (as CompactNSearch does): the particles of
+one cell are then contiguous, and because the cell index runs fastest along x,
+the 2R+1 cells of a row form one contiguous index range. A particle's
+candidates are therefore (2R+1)² ranges in 3D and 2R+1 in 2D. R = 2 tests
+(5h/2)³ ≈ 15.6 h³ of space per particle against 27 h³ for R = 1, for a
+sphere of 4.2 h³: fewer wasted distance tests for a few more ranges.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Cells over the tank box [0, size] (m): ``shape`` cells of ``cell_size`` (m) each,
+    neighbours searched ``reach`` cells away."""
+
+    shape: tuple
+    cell_size: tuple
+    reach: int
+
+    @classmethod
+    def over_tank(cls, size, support_radius, reach=2):
+        """Cells at least h/reach wide along each axis; an axis of zero extent (2D) gets one cell."""
+        shape, cell = [], []
+        for extent in size:
+            n = max(1, int(extent * reach // support_radius)) if extent > 0 else 1
+            shape.append(n)
+            cell.append(extent / n if extent > 0 else 1.0)
+        return cls(tuple(shape), tuple(cell), reach)
+
+    @property
+    def n_cells(self):
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    def args(self):
+        """Scalars in the order the Numba functions take them."""
+        (nx, ny, nz), (sx, sy, sz) = self.shape, self.cell_size
+        return nx, ny, nz, 1.0 / sx, 1.0 / sy, 1.0 / sz, self.reach
+
+
+@njit(inline="always", cache=True)
+def cell_coordinate(x, inv_size, n):
+    c = int(x * inv_size)
+    if c < 0:
+        return 0
+    if c >= n:
+        return n - 1
+    return c
+
+
+@njit(inline="always", cache=True)
+def particle_cell(position, i, nx, ny, nz, ix, iy, iz):
+    """Cell coordinates (cx, cy, cz) of particle i."""
+    return (cell_coordinate(position[i, 0], ix, nx), cell_coordinate(position[i, 1], iy, ny),
+            cell_coordinate(position[i, 2], iz, nz))
+
+
+@njit(parallel=True, cache=True)
+def _cell_indices(position, n, cell, nx, ny, nz, ix, iy, iz, reach):
+    for i in prange(n):
+        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
+        cell[i] = cx + nx * (cy + ny * cz)
+
+
+@njit(cache=True)
+def _counting_sort(cell, n, n_cells, cell_start, order):
+    """Stable counting sort: ``order`` lists particles cell by cell; cell c holds
+    sorted indices cell_start[c] .. cell_start[c+1]-1."""
+    cell_start[:] = 0
+    for i in range(n):
+        cell_start[cell[i] + 1] += 1
+    for c in range(n_cells):
+        cell_start[c + 1] += cell_start[c]
+    cursor = cell_start[:n_cells].copy()
+    for i in range(n):
+        c = cell[i]
+        order[cursor[c]] = i
+        cursor[c] += 1
+
+
+@njit(parallel=True, cache=True)
+def permute_rows(source, order, n, target):
+    """target[k] = source[order[k]] for the first n rows (a gather, race-free)."""
+    for k in prange(n):
+        target[k] = source[order[k]]
+
+
+def sort_by_cell(position, n, grid, cell, cell_start, order):
+    """Fill ``order`` (the permutation into cell order) and ``cell_start`` (see _counting_sort)."""
+    _cell_indices(position, n, cell, *grid.args())
+    _counting_sort(cell, n, grid.n_cells, cell_start, order)
+
+
+@njit(inline="always", cache=True)
+def row_range(cell_start, cx, cy, cz, nx, ny, reach):
+    """Sorted-index range of cells (cx−R..cx+R, cy, cz): contiguous in cell order."""
+    lo = max(cx - reach, 0)
+    hi = min(cx + reach, nx - 1)
+    base = nx * (cy + ny * cz)
+    return cell_start[base + lo], cell_start[base + hi + 1]
+
+
+@njit(inline="always", cache=True)
+def axis_window(c, n, reach):
+    """Cells c−R..c+R clipped to the grid, as range() bounds."""
+    return max(c - reach, 0), min(c + reach + 1, n)
+
+
+def grid_neighbour_pairs(position, grid, h):
+    """Set of pairs (i, j), i < j, closer than h, found with the grid (for tests and tools).
+
+    Indices refer to ``position`` as given (the sort is undone)."""
+    n = len(position)
+    position = np.ascontiguousarray(position, dtype=np.float64)
+    cell = np.empty(n, np.int64)
+    cell_start = np.empty(grid.n_cells + 1, np.int64)
+    order = np.empty(n, np.int64)
+    sort_by_cell(position, n, grid, cell, cell_start, order)
+    sorted_pos = position[order]
+    pairs = _grid_pairs(sorted_pos, n, cell_start, *grid.args(), h)
+    return {(min(order[a], order[b]), max(order[a], order[b])) for a, b in pairs}
+
+
+@njit(cache=True)
+def _grid_pairs(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h):
+    h2 = h * h
+    out = []
+    for i in range(n):
+        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
+        for z in range(*axis_window(cz, nz, reach)):
+            for y in range(*axis_window(cy, ny, reach)):
+                lo, hi = row_range(cell_start, cx, y, z, nx, ny, reach)
+                for j in range(lo, hi):
+                    if j > i:
+                        dx = position[i, 0] - position[j, 0]
+                        dy = position[i, 1] - position[j, 1]
+                        dz = position[i, 2] - position[j, 2]
+                        if dx * dx + dy * dy + dz * dz < h2:
+                            out.append((i, j))
+    return out
+
+
+def brute_force_pairs(position, h):
+    """All pairs (i, j), i < j, closer than h, by testing every pair (the reference)."""
+    d2 = ((position[:, None, :] - position[None, :, :]) ** 2).sum(-1)
+    i, j = np.nonzero(np.triu(d2 < h * h, k=1))
+    return set(zip(i.tolist(), j.tolist()))

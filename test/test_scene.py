@@ -1,0 +1,67 @@
+"""Scene files: every shipped scene loads; bad keys and values are errors naming key and file."""
+import pytest
+
+from sph_ros.scene import SceneError, available_scenes, load_scene
+from sph_ros.solver import FluidParameters
+
+
+def test_shipped_scenes_load():
+    names = available_scenes()
+    for required in ("dam_break_3d", "dam_break_2d", "hydrostatic_3d", "drop_3d"):
+        assert required in names
+    for name in names:
+        scene = load_scene(name)
+        assert scene.blocks and scene.dim in (2, 3)
+
+
+def test_defaults_are_model_table():
+    fluid = load_scene("dam_break_3d").fluid
+    assert fluid == FluidParameters()  # model.md table 5.1
+    assert fluid.viscosity == 3.5 and fluid.stiffness == 3.0 and fluid.support_radius == 0.0457
+
+
+def write(tmp_path, text):
+    p = tmp_path / "s.yaml"
+    p.write_text("extends: dam_break_3d\n" + text)
+    return p
+
+
+@pytest.mark.parametrize("text, words", [
+    ("fluid:\n  viscosty: 1.0\n", ["fluid.viscosty", "s.yaml"]),
+    ("tank_size: [1, 1, 1]\n", ["tank_size", "s.yaml"]),
+    ("time_step:\n  mode: sometimes\n", ["time_step.mode", "sometimes"]),
+    ("fluid:\n  viscosity: -1.0\n", ["viscosity", "outside"]),
+    ("fluid:\n  stiffness: .nan\n", ["stiffness", "finite"]),
+    ("fluid:\n  viscosity: fast\n", ["fluid.viscosity", "number"]),
+    ("fluid_blocks:\n  - {min: [0, 0, 0], max: [9, 0.1, 0.1]}\n", ["fluid_blocks[0]"]),
+    ("fluid_blocks:\n  - {min: [0, 0, 0], maks: [0.1, 0.1, 0.1]}\n", ["fluid_blocks[0].maks"]),
+    ("terms:\n  surface_tension: 1\n", ["terms.surface_tension", "bool"]),
+])
+def test_bad_scene_is_named(tmp_path, text, words):
+    with pytest.raises(SceneError) as err:
+        load_scene(str(write(tmp_path, text)))
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_unknown_scene_lists_available():
+    with pytest.raises(SceneError, match="dam_break_3d"):
+        load_scene("no_such_scene")
+
+
+def test_extends_cycle(tmp_path):
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\n")
+    with pytest.raises(SceneError, match="cycle"):
+        load_scene(str(tmp_path / "a.yaml"))
+
+
+def test_overrides_are_checked_and_applied():
+    assert load_scene("dam_break_3d", {"fluid": {"viscosity": 0.5}}).fluid.viscosity == 0.5
+    with pytest.raises(SceneError, match="overrides"):
+        load_scene("dam_break_3d", {"fluid": {"viscosityy": 0.5}})
+
+
+def test_two_dimensional_scene_lives_in_xz_plane():
+    scene = load_scene("dam_break_2d")
+    assert scene.tank_size[1] == 0.0 and scene.blocks[0].max[1] == 0.0

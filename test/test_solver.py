@@ -1,0 +1,261 @@
+"""The solver against analytic results and its own guarantees (no ROS needed)."""
+import numba
+import numpy as np
+import pytest
+
+from sph_ros.scene import load_scene
+from sph_ros.solver import ParticleCapacityError, SimulationDiverged, Solver
+from sph_ros.solver import solver as solver_module
+
+G = 9.82
+
+
+def inside_tank(s):
+    size = np.array(s.scene.tank_size)
+    return bool(((s.positions >= 0) & (s.positions <= size)).all())
+
+
+def state_by_id(s):
+    order = np.argsort(s.particle_ids)
+    return s.positions[order].copy(), s.velocities[order].copy()
+
+
+def test_parallel_equals_serial():
+    """Gather loops write only their own rows: the thread count cannot change a bit."""
+    threads = numba.get_num_threads()
+    results = []
+    for t in (1, threads):
+        numba.set_num_threads(t)
+        s = Solver.from_scene("dam_break_3d")
+        s.advance(0.1)
+        results.append(state_by_id(s))
+    numba.set_num_threads(threads)
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_internal_forces_conserve_momentum(dim):
+    """Pressure (4.19) and viscosity (4.26) are pairwise antisymmetric: Σ m a = 0
+    without gravity, walls and surface tension (which, in the colour-field form, is not)."""
+    name = "dam_break_3d" if dim == 3 else "dam_break_2d"
+    s = Solver.from_scene(name, {"fluid": {"gravity": [0.0] * dim, "surface_tension": 0.0}})
+    rng = np.random.default_rng(0)
+    s._position[:s.n] += rng.normal(0, 0.2 * s.spacing, (s.n, 3)) * ([1, dim == 3, 1])
+    s._position[:s.n] = np.clip(s._position[:s.n], 0, s.scene.tank_size)
+    s._velocity[:s.n] = rng.normal(0, 0.5, (s.n, 3)) * ([1, dim == 3, 1])
+    s._evaluate(0.0)
+    total = s.accelerations.sum(0) * s.fluid.particle_mass
+    scale = np.abs(s.accelerations).sum() * s.fluid.particle_mass
+    assert np.abs(total).max() < 1e-12 * scale
+
+
+@pytest.fixture(scope="module")
+def settled_tank():
+    s = Solver.from_scene("hydrostatic_3d")
+    s.advance(2.5)
+    samples = []
+    for _ in range(10):
+        s.advance(0.05)
+        samples.append((s.positions.copy(), s.pressures.copy()))
+    return s, samples
+
+
+def test_hydrostatic_pressure_profile(settled_tank):
+    """Away from the walls, p at each depth equals the weight of the water above it per
+    unit area, g Σ m / A = ρ₀ g d with d the rest depth of the water above (the exact
+    hydrostatic law, independent of how much the fluid is compressed).
+
+    Tolerance: every bin (two spacings high) between two spacings above the floor and
+    two below the surface within 10 % of the bottom pressure, the mean within 3 %.
+    Why not tighter: model.md's walls are position clamps without boundary
+    particles, so the floor and surface layers miss part of their kernel support
+    and pack in layers; with h = 1.7 spacings the density sum is coarse."""
+    s, samples = settled_tank
+    size = np.array(s.scene.tank_size)
+    area = np.prod(size[:2] / 2)
+    z_all, p_all, expected = [], [], []
+    for x, p in samples:
+        middle = np.all(np.abs(x[:, :2] - size[:2] / 2) < size[:2] / 4, axis=1)
+        z = x[middle, 2]
+        rank_from_top = np.empty(len(z))
+        rank_from_top[np.argsort(-z)] = np.arange(len(z))
+        z_all.append(z)
+        p_all.append(p[middle])
+        expected.append(G * s.fluid.particle_mass * (rank_from_top + 0.5) / area)
+    z, p, expected = map(np.concatenate, (z_all, p_all, expected))
+    bottom = expected.max()
+    deep = (z > 2 * s.spacing) & (z < z.max() - 2 * s.spacing)
+    edges = np.arange(2 * s.spacing, z.max() - 2 * s.spacing, 2 * s.spacing)
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (z >= lo) & (z < hi)
+        assert abs(p[sel].mean() - expected[sel].mean()) < 0.10 * bottom, (lo, hi)
+    assert abs(p[deep].mean() - expected[deep].mean()) < 0.03 * bottom
+
+
+def test_hydrostatic_settles(settled_tank):
+    """After settling: max |ρ/ρ₀ − 1| < 3 % (ρ₀ g H / k = 1 % at the bottom, plus the
+    wall and surface layers), mean < 0.6 %, and the water is nearly at rest."""
+    s, _ = settled_tank
+    worst, mean = s.density_error()
+    assert worst < 0.03 and mean < 0.006
+    rms_speed = np.sqrt(2 * s.kinetic_energy() / (s.n * s.fluid.particle_mass))
+    assert rms_speed < 0.01  # m/s, against √(g H) = 1.4 m/s of the start-up waves
+
+
+def test_drop_stays_finite_and_inside():
+    """The thesis's instability case: no NaN, no particle out, nothing left at the lid."""
+    s = Solver.from_scene("drop_3d")
+    for _ in range(15):
+        s.advance(0.1)
+        assert np.isfinite(s.positions).all() and np.isfinite(s.velocities).all()
+        assert inside_tank(s)
+    lid = s.scene.tank_size[2]
+    assert (s.positions[:, 2] > lid - 2 * s.spacing).sum() == 0
+
+
+def test_particles_thrown_at_the_lid_fall_back():
+    """The seed's defect "particles stay at the top": throw the water at the lid, then
+    let gravity act; within a second nothing may remain near the lid."""
+    s = Solver.from_scene("dam_break_3d")
+    s.set_body_acceleration((0.0, 0.0, 60.0))
+    s.advance(0.3)
+    lid = s.scene.tank_size[2]
+    assert (s.positions[:, 2] > lid - s.spacing).sum() > 0  # they did reach it
+    s.set_body_acceleration((0.0, 0.0, 0.0))
+    s.advance(1.0)
+    assert (s.positions[:, 2] > lid - 2 * s.spacing).sum() == 0
+    assert inside_tank(s)
+
+
+def test_push_moves_centre_of_mass():
+    s = Solver.from_scene("dam_break_2d")
+    x0 = s.positions[:, 0].mean()
+    s.set_body_acceleration((-5.0, 0.0, 0.0))  # against the wall: the column must lean back
+    s.advance(0.2)
+    assert s.positions[:, 0].mean() < Solver.from_scene("dam_break_2d").positions[:, 0].mean() + 0.0
+    s2 = Solver.from_scene("dam_break_2d")
+    s2.set_body_acceleration((5.0, 0.0, 0.0))
+    s2.advance(0.2)
+    assert s2.positions[:, 0].mean() - x0 > s.positions[:, 0].mean() - x0 + 0.01
+
+
+def test_vortex_spins_the_fluid():
+    s = Solver.from_scene("hydrostatic_3d", {"fluid": {"viscosity": 3.5}})
+    c = np.array(s.scene.tank_size[:2]) / 2
+    s.set_vortex(c[0], c[1], 0.15, 5.0)
+    s.advance(0.3)
+    r = s.positions[:, :2] - c
+    lz = (r[:, 0] * s.velocities[:, 1] - r[:, 1] * s.velocities[:, 0]).sum()
+    assert lz > 0  # counter-clockwise seen from above, as documented
+    with pytest.raises(ValueError, match="outside"):
+        s.set_vortex(-1.0, 0.2, 0.1, 1.0)
+
+
+def test_droplet_growth_and_cap():
+    s = Solver.from_scene("dam_break_3d", {"max_particles": 7000})
+    n0, capacity0 = s.n, s.capacity
+    centre = (0.8, 0.25, 0.5)
+    reallocations, added = 0, 0
+    while True:
+        capacity = s.capacity
+        try:
+            added += s.add_droplet(centre, 0.04)
+        except ParticleCapacityError as err:
+            assert "max_particles" in str(err)
+            break
+        reallocations += s.capacity != capacity
+    assert s.n == n0 + added and s.n <= 7000
+    assert s.capacity > capacity0 and reallocations <= 4  # amortised: few, growing chunks
+    before = s.positions.copy()
+    with pytest.raises(ParticleCapacityError):
+        s.add_droplet(centre, 0.04)
+    np.testing.assert_array_equal(before, s.positions)  # the refusal changed nothing
+    s.advance(0.05)
+    assert np.isfinite(s.positions).all() and inside_tank(s)
+
+
+@pytest.mark.parametrize("centre, radius", [((1.19, 0.25, 0.4), 0.04), ((0.5, 0.25, -0.1), 0.02),
+                                            ((np.nan, 0.2, 0.3), 0.03), ((0.5, 0.25, 0.4), -1.0)])
+def test_bad_droplet_refused(centre, radius):
+    s = Solver.from_scene("dam_break_3d")
+    n = s.n
+    with pytest.raises(ValueError):
+        s.add_droplet(centre, radius)
+    assert s.n == n
+
+
+@pytest.mark.parametrize("name, value, words", [
+    ("viscosity", -1.0, "outside"), ("stiffness", float("nan"), "finite"),
+    ("surface_tension", 1e9, "outside"), ("particle_mass", 1.0, "cannot change"),
+    ("viscositty", 1.0, "unknown")])
+def test_bad_live_parameter_refused(name, value, words):
+    s = Solver.from_scene("dam_break_3d")
+    before = s.fluid
+    with pytest.raises(ValueError, match=words):
+        s.set_parameters(**{name: value})
+    assert s.fluid == before
+
+
+def test_stiffer_fluid_adapts_time_step():
+    s = Solver.from_scene("dam_break_3d")
+    s.advance(0.05)
+    dt_soft = s.last_dt
+    s.set_parameters(stiffness=3000.0, viscosity=350.0)
+    s.advance(0.02)
+    assert s.last_dt < dt_soft / 10
+    assert np.isfinite(s.positions).all() and inside_tank(s)
+
+
+def test_non_finite_step_is_redone_smaller(monkeypatch):
+    """A step whose state turns non-finite is undone and redone with Δt/4."""
+    s = Solver.from_scene("dam_break_3d", {"time_step": {"mode": "fixed", "dt": 0.008}})
+    real = solver_module.integration.motion_extremes
+    calls = []
+
+    def non_finite_once(velocity, accel, n):
+        calls.append(n)
+        if len(calls) == 1:
+            velocity[0, 0] = np.nan  # as a blow-up would leave it
+            return 0.0, 0.0, 1
+        return real(velocity, accel, n)
+    monkeypatch.setattr(solver_module.integration, "motion_extremes", non_finite_once)
+    s.step()
+    assert s.retries == 1 and s.last_dt == pytest.approx(0.002)
+    assert np.isfinite(s.positions).all() and np.isfinite(s.velocities).all()
+
+
+def test_divergence_raises_and_keeps_last_finite_state(monkeypatch):
+    s = Solver.from_scene("dam_break_3d")
+    before = state_by_id(s)
+    monkeypatch.setattr(solver_module.integration, "motion_extremes", lambda v, a, n: (0.0, 0.0, 1))
+    with pytest.raises(SimulationDiverged, match="non-finite"):
+        s.step()
+    assert s.retries == solver_module.MAX_RETRIES + 1
+    np.testing.assert_array_equal(before[0], state_by_id(s)[0])
+
+
+def test_far_too_large_fixed_step_stays_finite_and_inside():
+    """k = 10⁶ at a fixed Δt = 0.01 s (300× the CFL limit): garbage physics, but the
+    wall clamp and the checks keep every value finite and every particle inside."""
+    s = Solver.from_scene("hydrostatic_3d", {"fluid": {"stiffness": 1e6},
+                                             "time_step": {"mode": "fixed", "dt": 0.01}})
+    for _ in range(100):
+        s.step()
+    assert np.isfinite(s.positions).all() and np.isfinite(s.velocities).all() and inside_tank(s)
+
+
+def test_terms_are_skipped_when_unused():
+    s = Solver.from_scene("hydrostatic_3d")  # scene disables surface tension
+    assert not s.uses_surface_tension and s.uses_viscosity
+    with pytest.raises(ValueError, match="disables surface tension"):
+        s.set_parameters(surface_tension=0.07)
+    s.set_parameters(viscosity=0.0)
+    assert not s.uses_viscosity
+
+
+def test_advance_lands_on_the_requested_time():
+    s = Solver.from_scene("dam_break_2d")
+    steps = s.advance(1 / 60)
+    assert s.time == pytest.approx(1 / 60, abs=1e-15) and steps == s.last_substeps >= 1
+    assert load_scene("dam_break_2d").dim == 2 and np.all(s.positions[:, 1] == 0.0)
