@@ -24,8 +24,10 @@ $(BUILD_STAMP): $(STAMP) $(SOURCES)
 
 build: $(BUILD_STAMP)
 
+# the main job: the tank node with the default scene until Ctrl-C (or DURATION=seconds)
 run: build
-	source $(VENV)/bin/activate && source install/setup.bash && install/sph_ros/lib/sph_ros/simulate --scene dam_break_3d --seconds 3
+	source $(VENV)/bin/activate && source install/setup.bash && \
+	  $(if $(DURATION),timeout --preserve-status -s INT $(DURATION)) install/sph_ros/lib/sph_ros/tank --ros-args --params-file config/tank.yaml
 
 test: build
 	source $(VENV)/bin/activate && source install/setup.bash && cd test && python -m pytest -q -p no:cacheprovider .

@@ -24,6 +24,7 @@ setup(
         "console_scripts": [
             "simulate = sph_ros.simulate:main",
             "bench = sph_ros.bench:main",
+            "tank = sph_ros.ros:tank_main",
         ],
     },
 )

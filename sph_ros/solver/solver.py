@@ -224,17 +224,23 @@ class Solver:
         return float(e.max()), float(e.mean())
 
     # ------------------------------------------------------------ parameters
-    def set_parameters(self, **changes):
-        """Change live fluid parameters between steps (viscosity, surface_tension,
-        surface_threshold, stiffness, restitution, gravity), validated against
-        ``FLUID_PARAMETERS``; raises ValueError with the reason and changes nothing."""
+    def checked_parameters(self, **changes) -> FluidParameters:
+        """The fluid parameters ``changes`` would give, validated against
+        ``FLUID_PARAMETERS`` and the scene's terms; raises ValueError with the reason."""
         new = self.fluid.updated(**changes)
         for term, enabled in (("surface_tension", self.scene.surface_tension_enabled),
                               ("viscosity", self.scene.viscosity_enabled)):
-            if changes.get(term, 0.0) > 0.0 and not enabled:
+            value = changes.get(term)
+            if value is not None and value > 0.0 and value != getattr(self.fluid, term) and not enabled:
                 raise ValueError(f"scene {self.scene.name} disables {term.replace('_', ' ')} "
                                  f"(terms.{term}: false), so {term} cannot be set")
-        self.fluid = new
+        return new
+
+    def set_parameters(self, **changes):
+        """Change live fluid parameters between steps (viscosity, surface_tension,
+        surface_threshold, stiffness, restitution, gravity); see ``checked_parameters``.
+        A refused change raises ValueError and changes nothing."""
+        self.fluid = self.checked_parameters(**changes)
         self._evaluate(0.0)
 
     # ------------------------------------------------------------- forcing
@@ -392,9 +398,13 @@ class Solver:
         self.pass_seconds["integrate"] += time.perf_counter() - t1
         return bad == 0
 
-    def advance(self, duration):
+    def advance(self, duration, deadline=None):
         """Advance by ``duration`` simulated seconds in as many steps as Δt needs (the last
-        one shortened to land exactly); returns the number of steps."""
+        one shortened to land exactly); returns the number of steps.
+
+        ``deadline`` (a ``time.perf_counter()`` value) stops early once a step ends after
+        it, leaving the rest of ``duration`` unsimulated: a real-time caller then falls
+        behind in simulated time instead of piling up lag."""
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be finite and ≥ 0, got {duration}")
         end = self.time + duration
@@ -403,7 +413,9 @@ class Solver:
             dt = self._next_dt()
             self.step(min(dt, end - self.time))
             substeps += 1
-        if substeps:
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+        if substeps and self.time >= end - 1e-12:
             self.time = end  # remove the rounding of the summed steps
         self.last_substeps = substeps
         return substeps

@@ -1,0 +1,14 @@
+# Defaults of the tank node (ros2 run sph_ros tank --ros-args --params-file config/tank.yaml).
+# Fluid parameters (viscosity, surface_tension, stiffness, ...) default to the scene's values.
+/tank:
+  ros__parameters:
+    scene: dam_break_3d        # name in config/scenes or a path to a scene YAML (read-only)
+    rate_hz: 60.0              # Hz: one period of simulated time per tick
+    frame_id: tank             # tank frame: metres, z up (REP-103)
+    point_fields: [speed]      # optional fields besides x y z: density, pressure, speed, velocity
+    qos: reliable              # or best_effort
+    command_timeout: 0.5       # s a push or vortex command holds
+    vortex_radius: 0.1         # m
+    vortex_strength: 8.0       # m/s², peak tangential acceleration
+    droplet_radius: 0.04       # m
+    max_particles: 0           # 0 = the scene's max_particles

@@ -1,0 +1,298 @@
+"""The ``tank`` node: steps the solver at a fixed rate and publishes the water.
+
+Thin by design: timing, messages, parameters and validation live here; the
+physics is ``sph_ros.solver``. Topics (relative to the node, so ``/tank/...``):
+
+- ``~/particles`` sensor_msgs/PointCloud2 (x, y, z and the selected fields)
+- ``~/tank_marker`` visualization_msgs/Marker, transient local
+- ``/diagnostics`` diagnostic_msgs/DiagnosticArray, about once a second
+- ``~/push`` geometry_msgs/Twist: linear = body acceleration (m/s²), angular.z =
+  swirl (rad/s²); holds for ``command_timeout`` like cmd_vel
+- ``~/vortex`` geometry_msgs/Point (x, y in the tank frame): stir from above
+- ``~/droplet`` geometry_msgs/Point: add a droplet there
+- services ``~/reset`` (std_srvs/Trigger) and ``~/pause`` (std_srvs/SetBool)
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Point, Twist
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker
+
+from ..scene import load_scene
+from ..solver import FLUID_PARAMETERS, ParticleCapacityError, SimulationDiverged, Solver
+from . import messages
+
+LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
+WARN_PERIOD_S = 2.0  # rate limit of the warnings about refused commands
+
+
+def _float_descriptor(description, low, high, read_only=False):
+    return ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=description,
+                               read_only=read_only,
+                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
+
+
+class TankNode(Node):
+    """Water in a tank on the ROS graph."""
+
+    def __init__(self, **kwargs):
+        super().__init__("tank", **kwargs)
+        scene_name = self.declare_parameter(
+            "scene", "dam_break_3d", ParameterDescriptor(
+                type=ParameterType.PARAMETER_STRING, read_only=True,
+                description="scene name (config/scenes) or path to a scene YAML")).value
+        max_particles = self.declare_parameter(
+            "max_particles", 0, ParameterDescriptor(
+                type=ParameterType.PARAMETER_INTEGER, read_only=True,
+                description="hard cap on particles (droplets beyond it are refused); 0 = the scene's",
+                integer_range=[IntegerRange(from_value=0, to_value=10_000_000)])).value
+        t0 = time.perf_counter()
+        scene = load_scene(scene_name, {"max_particles": max_particles} if max_particles else None)
+        self.solver = Solver(scene)
+        self.solver.step()  # compiles, or loads the Numba cache
+        self.solver.reset()
+        self.get_logger().info(
+            f"scene {scene.name}: {self.solver.n} particles, tank {scene.tank_size} m; "
+            f"solver ready in {time.perf_counter() - t0:.1f} s")
+
+        self._pending = {}        # validated fluid changes, applied before the next step
+        self._last_warn = {}
+        self._push_until = self._vortex_until = -math.inf
+        self._paused = False
+        self._safeguards_seen = 0
+        self._reset_stats()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._declare_node_parameters(scene)
+
+        fid = self.get_parameter("frame_id").value
+        self._header = lambda: Header(frame_id=fid, stamp=self.get_clock().now().to_msg())
+        reliability = (ReliabilityPolicy.BEST_EFFORT if self.get_parameter("qos").value == "best_effort"
+                       else ReliabilityPolicy.RELIABLE)
+        self.cloud_pub = self.create_publisher(
+            PointCloud2, "~/particles",
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=reliability))
+        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.marker_pub = self.create_publisher(Marker, "~/tank_marker", latched)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.marker_pub.publish(messages.tank_marker(scene.tank_size, self._header(), scene.dim))
+
+        self.create_subscription(Twist, "~/push", self._on_push, 10)
+        self.create_subscription(Point, "~/vortex", self._on_vortex, 10)
+        self.create_subscription(Point, "~/droplet", self._on_droplet, 10)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_service(SetBool, "~/pause", self._on_pause)
+
+        # stepping follows the wall clock even with use_sim_time: this node makes the world;
+        # the stamps follow the node clock
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(1.0 / self.get_parameter("rate_hz").value, self._tick,
+                                        clock=self._steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+
+    # ------------------------------------------------------------ parameters
+    def _declare_node_parameters(self, scene):
+        d = self.declare_parameter
+        d("rate_hz", 60.0, _float_descriptor("publish and step rate, Hz (one period of simulated "
+                                             "time per tick)", 1.0, 1000.0))
+        d("frame_id", "tank", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="frame of the cloud and marker: tank frame, metres, z up (REP-103)"))
+        d("point_fields", ["speed"], ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY,
+            description=f"optional per-particle fields besides x y z, any of "
+                        f"{sorted(messages.POINT_FIELDS)}; [''] for none"))
+        d("qos", "reliable", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="reliability of ~/particles: reliable (also serves best-effort "
+                        "subscribers) or best_effort"))
+        d("command_timeout", 0.5, _float_descriptor("seconds a push or vortex command holds", 0.01, 60.0))
+        d("vortex_radius", 0.1, _float_descriptor("radius of the stirred area, m", 0.01, 10.0))
+        d("vortex_strength", 8.0, _float_descriptor("peak tangential acceleration of a vortex, m/s²",
+                                                    0.0, 1000.0))
+        d("droplet_radius", 0.04, _float_descriptor("radius of a droplet, m", 0.005, 1.0))
+        for name in LIVE_FLUID:
+            spec = FLUID_PARAMETERS[name]
+            d(name, getattr(scene.fluid, name), _float_descriptor(
+                f"{spec.symbol}: {spec.description}, {spec.unit}", spec.low, spec.high))
+
+    def _on_set_parameters(self, params):
+        changes = {}
+        for p in params:
+            v = p.value
+            if p.name in LIVE_FLUID:
+                try:
+                    changes[p.name] = FLUID_PARAMETERS[p.name].check(v)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+            elif p.name == "qos" and v not in ("reliable", "best_effort"):
+                return SetParametersResult(successful=False, reason="qos must be reliable or best_effort")
+            elif p.name == "point_fields":
+                try:
+                    messages.check_point_fields([f for f in v if f])
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+            elif p.name == "rate_hz" and hasattr(self, "_timer"):
+                self._timer.cancel()
+                self._timer = self.create_timer(1.0 / v, self._tick, clock=self._steady)
+        if changes:
+            try:  # the solver's own checks, without applying (that happens between steps)
+                self.solver.checked_parameters(**{**self._pending, **changes})
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self._pending.update(changes)
+        return SetParametersResult(successful=True)
+
+    def _apply_pending(self):
+        if not self._pending:
+            return
+        changes, self._pending = self._pending, {}
+        changes = {k: v for k, v in changes.items() if getattr(self.solver.fluid, k) != v}
+        if changes:
+            try:
+                self.solver.set_parameters(**changes)
+                self.get_logger().info(f"applied {changes}")
+            except ValueError as exc:  # validated already; kept as a guard against races
+                self.get_logger().error(f"parameters {changes} not applied: {exc}")
+
+    # -------------------------------------------------------------- commands
+    def _refuse(self, kind, reason):
+        now = time.monotonic()
+        if now - self._last_warn.get(kind, -math.inf) >= WARN_PERIOD_S:
+            self._last_warn[kind] = now
+            self.get_logger().warning(f"{kind} refused: {reason}")
+
+    def _on_push(self, msg):
+        linear = (msg.linear.x, msg.linear.y, msg.linear.z)
+        swirl = msg.angular.z
+        if not all(math.isfinite(v) for v in linear + (swirl,)):
+            return self._refuse("push", f"non-finite Twist linear={linear} angular.z={swirl}")
+        if self.solver.dim == 2:
+            linear = (linear[0], 0.0, linear[2])
+            swirl = 0.0
+        self.solver.set_body_acceleration(linear, swirl)
+        self._push_until = time.monotonic() + self.get_parameter("command_timeout").value
+
+    def _on_vortex(self, msg):
+        try:
+            if self.solver.dim == 2:
+                raise ValueError("a 2D scene has no vertical axis to stir about")
+            self.solver.set_vortex(msg.x, msg.y, self.get_parameter("vortex_radius").value,
+                                   self.get_parameter("vortex_strength").value)
+        except ValueError as exc:
+            return self._refuse("vortex", str(exc))
+        self._vortex_until = time.monotonic() + self.get_parameter("command_timeout").value
+
+    def _on_droplet(self, msg):
+        try:
+            added = self.solver.add_droplet((msg.x, msg.y, msg.z), self.get_parameter("droplet_radius").value)
+        except (ValueError, ParticleCapacityError) as exc:
+            return self._refuse("droplet", str(exc))
+        self.get_logger().info(f"droplet of {added} particles at ({msg.x:.3f}, {msg.y:.3f}, {msg.z:.3f}); "
+                               f"{self.solver.n} particles")
+
+    def _on_reset(self, request, response):
+        self.solver.reset()
+        self._pending = {name: self.get_parameter(name).value for name in LIVE_FLUID}
+        self._apply_pending()
+        self._push_until = self._vortex_until = -math.inf
+        response.success, response.message = True, f"back to the start of {self.solver.scene.name}"
+        return response
+
+    def _on_pause(self, request, response):
+        self._paused = bool(request.data)
+        response.success, response.message = True, "paused" if self._paused else "running"
+        return response
+
+    # ------------------------------------------------------------- stepping
+    def _tick(self):
+        t0 = time.perf_counter()
+        period = 1.0 / self.get_parameter("rate_hz").value
+        now = time.monotonic()
+        if now > self._push_until:
+            self.solver.set_body_acceleration((0.0, 0.0, 0.0), 0.0)
+        if now > self._vortex_until:
+            self.solver.clear_vortex()
+        self._apply_pending()
+        sim0 = self.solver.time
+        if not self._paused:
+            try:
+                # leave a quarter of the period for publishing and callbacks
+                self.solver.advance(period, deadline=t0 + 0.75 * period)
+            except SimulationDiverged as exc:
+                self._paused = True
+                self.get_logger().error(f"{exc}; paused with the last finite state (call ~/reset)")
+        t1 = time.perf_counter()
+        fields = [f for f in self.get_parameter("point_fields").value if f]
+        self.cloud_pub.publish(messages.point_cloud(messages.cloud_columns(self.solver, fields),
+                                                    self._header()))
+        t2 = time.perf_counter()
+        st = self._stats
+        st["ticks"] += 1
+        st["sim"] += self.solver.time - sim0
+        st["step_wall"] += t1 - t0
+        st["publish_wall"] += t2 - t1
+
+    def _reset_stats(self):
+        self._stats = {"since": time.perf_counter(), "ticks": 0, "sim": 0.0, "step_wall": 0.0,
+                       "publish_wall": 0.0}
+
+    def _publish_diagnostics(self):
+        st, s = self._stats, self.solver
+        ticks = max(st["ticks"], 1)
+        elapsed = time.perf_counter() - st["since"]
+        rtf = st["sim"] / elapsed
+        worst, mean = s.density_error()
+        safeguards = s.retries + s.dt_floor_hits
+        level, message = DiagnosticStatus.OK, "running"
+        if self._paused:
+            level, message = DiagnosticStatus.WARN, "paused"
+        elif rtf < 0.95:
+            level, message = DiagnosticStatus.WARN, f"behind real time (factor {rtf:.2f})"
+        if safeguards > self._safeguards_seen:
+            level, message = DiagnosticStatus.WARN, (f"safeguard fired: {s.retries} steps redone, "
+                                                     f"{s.dt_floor_hits} at dt_min")
+        self._safeguards_seen = safeguards
+        values = {"particles": s.n, "dt_s": s.last_dt, "substeps": s.last_substeps,
+                  "step_ms": 1e3 * st["step_wall"] / ticks, "publish_ms": 1e3 * st["publish_wall"] / ticks,
+                  "realtime_factor": rtf, "publish_rate_hz": st["ticks"] / elapsed,
+                  "max_density_error": worst, "mean_density_error": mean, "sim_time_s": s.time,
+                  "steps_redone": s.retries, "dt_min_hits": s.dt_floor_hits}
+        self.diag_pub.publish(messages.diagnostics(self._header(), "sph_ros: tank", level, message, values))
+        self._reset_stats()
+
+
+def run(stop, args=None):
+    """Spin the node until ``stop`` (a list the signal handlers append to) is non-empty.
+
+    rclpy's own signal handlers are off: ours (``install_stop_handlers``) also cover
+    SIGTERM and a start-up with SIGINT ignored."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = TankNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
