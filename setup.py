@@ -25,6 +25,7 @@ setup(
             "simulate = sph_ros.simulate:main",
             "bench = sph_ros.bench:main",
             "tank = sph_ros.ros:tank_main",
+            "node_bench = sph_ros.ros.node_bench:main",
         ],
     },
 )

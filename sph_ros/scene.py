@@ -100,7 +100,8 @@ def available_scenes():
     return sorted(p.stem for p in scene_directory().glob("*.yaml") if p.stem != "defaults")
 
 
-def _resolve(name_or_path, relative_to=None) -> Path:
+def resolve_scene_path(name_or_path, relative_to=None) -> Path:
+    """The YAML file of a scene name (in ``config/scenes``) or path."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml"):
         if not p.is_absolute() and relative_to is not None and (relative_to / p).exists():
@@ -151,7 +152,7 @@ def _read(path: Path, seen=()):
         raise SceneError(f"{path}: not valid YAML: {exc}") from None
     _check_keys(data, SCHEMA, "", path)
     if "extends" in data:
-        base = _read(_resolve(data["extends"], path.parent), seen + (path,))
+        base = _read(resolve_scene_path(data["extends"], path.parent), seen + (path,))
         data = _merge(base, {k: v for k, v in data.items() if k != "extends"})
     return data
 
@@ -171,7 +172,7 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
     """Load a scene by name (``config/scenes/NAME.yaml``) or path, with optional
     ``overrides``: a nested mapping of the same keys as the file (e.g.
     ``{"fluid": {"viscosity": 0.5}}``), checked the same way."""
-    path = _resolve(name_or_path)
+    path = resolve_scene_path(name_or_path)
     data = _read(path)
     source = str(path)
     if overrides:

@@ -107,7 +107,7 @@ def test_publish_rate_and_diagnostics(tank):
     assert probe.until(lambda: len(probe.diagnostics) >= 2, 10)
     status = probe.diagnostics[-1].status[0]
     values = {kv.key: kv.value for kv in status.values}
-    for key in ("particles", "dt_s", "substeps", "step_ms", "realtime_factor", "max_density_error",
+    for key in ("particles", "dt_s", "substeps_per_period", "step_ms", "realtime_factor", "max_density_error",
                 "mean_density_error", "publish_rate_hz"):
         assert key in values
     assert float(values["publish_rate_hz"]) > 50  # of 60 Hz, with the test process beside it

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, Twist
@@ -32,8 +33,9 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
+from ..realtime import RealtimeLoop
 from ..scene import load_scene
-from ..solver import FLUID_PARAMETERS, ParticleCapacityError, SimulationDiverged, Solver
+from ..solver import FLUID_PARAMETERS, ParticleCapacityError, Solver
 from . import messages
 
 LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
@@ -47,7 +49,11 @@ def _float_descriptor(description, low, high, read_only=False):
 
 
 class TankNode(Node):
-    """Water in a tank on the ROS graph."""
+    """Water in a tank on the ROS graph.
+
+    The solver runs in a ``RealtimeLoop`` thread; this node's callbacks only
+    validate, hand work to that thread, and publish its latest snapshot at
+    ``rate_hz`` whether or not the solver keeps up."""
 
     def __init__(self, **kwargs):
         super().__init__("tank", **kwargs)
@@ -69,17 +75,20 @@ class TankNode(Node):
             f"scene {scene.name}: {self.solver.n} particles, tank {scene.tank_size} m; "
             f"solver ready in {time.perf_counter() - t0:.1f} s")
 
-        self._pending = {}        # validated fluid changes, applied before the next step
         self._last_warn = {}
-        self._push_until = self._vortex_until = -math.inf
-        self._paused = False
+        self._push_until = self._vortex_until = math.inf  # inf: nothing to lapse
+        self._published_serial, self._stamp = None, None
         self._safeguards_seen = 0
-        self._reset_stats()
+        self._publish_wall, self._publishes = 0.0, 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._declare_node_parameters(scene)
+        self.loop = RealtimeLoop(self.solver, 1.0 / self.get_parameter("rate_hz").value,
+                                 on_diverged=self._on_diverged)
+        # apply launch-time fluid overrides (validated when declared) before the first step
+        self.loop.submit(lambda s: s.set_parameters(**{n: self.get_parameter(n).value for n in LIVE_FLUID}))
 
         fid = self.get_parameter("frame_id").value
-        self._header = lambda: Header(frame_id=fid, stamp=self.get_clock().now().to_msg())
+        self._header = lambda stamp=None: Header(frame_id=fid, stamp=stamp or self.get_clock().now().to_msg())
         reliability = (ReliabilityPolicy.BEST_EFFORT if self.get_parameter("qos").value == "best_effort"
                        else ReliabilityPolicy.RELIABLE)
         self.cloud_pub = self.create_publisher(
@@ -97,18 +106,22 @@ class TankNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
 
-        # stepping follows the wall clock even with use_sim_time: this node makes the world;
-        # the stamps follow the node clock
+        # publishing follows the wall clock even with use_sim_time: this node makes the
+        # world; the stamps follow the node clock
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(1.0 / self.get_parameter("rate_hz").value, self._tick,
-                                        clock=self._steady)
+        self._timer = self.create_timer(self.loop.period, self._publish, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self.loop.start()
+
+    def destroy_node(self):
+        self.loop.stop()
+        return super().destroy_node()
 
     # ------------------------------------------------------------ parameters
     def _declare_node_parameters(self, scene):
         d = self.declare_parameter
         d("rate_hz", 60.0, _float_descriptor("publish and step rate, Hz (one period of simulated "
-                                             "time per tick)", 1.0, 1000.0))
+                                             "time per period of wall time)", 1.0, 1000.0))
         d("frame_id", "tank", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="frame of the cloud and marker: tank frame, metres, z up (REP-103)"))
@@ -146,28 +159,25 @@ class TankNode(Node):
                     messages.check_point_fields([f for f in v if f])
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-            elif p.name == "rate_hz" and hasattr(self, "_timer"):
+            elif p.name == "rate_hz" and hasattr(self, "loop"):
+                self.loop.period = 1.0 / v
                 self._timer.cancel()
-                self._timer = self.create_timer(1.0 / v, self._tick, clock=self._steady)
+                self._timer = self.create_timer(1.0 / v, self._publish, clock=self._steady)
         if changes:
-            try:  # the solver's own checks, without applying (that happens between steps)
-                self.solver.checked_parameters(**{**self._pending, **changes})
+            try:  # the solver's own checks (e.g. a term the scene disables), without applying
+                self.solver.checked_parameters(**changes)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-            self._pending.update(changes)
+            if hasattr(self, "loop"):
+                self.loop.submit(lambda s: self._apply_fluid(s, changes))
         return SetParametersResult(successful=True)
 
-    def _apply_pending(self):
-        if not self._pending:
-            return
-        changes, self._pending = self._pending, {}
-        changes = {k: v for k, v in changes.items() if getattr(self.solver.fluid, k) != v}
-        if changes:
-            try:
-                self.solver.set_parameters(**changes)
-                self.get_logger().info(f"applied {changes}")
-            except ValueError as exc:  # validated already; kept as a guard against races
-                self.get_logger().error(f"parameters {changes} not applied: {exc}")
+    def _apply_fluid(self, solver, changes):
+        try:
+            solver.set_parameters(**changes)
+            self.get_logger().info(f"applied {changes}")
+        except ValueError as exc:  # validated already; a change in between may still refuse
+            self.get_logger().error(f"parameters {changes} not applied: {exc}")
 
     # -------------------------------------------------------------- commands
     def _refuse(self, kind, reason):
@@ -182,84 +192,88 @@ class TankNode(Node):
         if not all(math.isfinite(v) for v in linear + (swirl,)):
             return self._refuse("push", f"non-finite Twist linear={linear} angular.z={swirl}")
         if self.solver.dim == 2:
-            linear = (linear[0], 0.0, linear[2])
-            swirl = 0.0
-        self.solver.set_body_acceleration(linear, swirl)
+            linear, swirl = (linear[0], 0.0, linear[2]), 0.0
+        self.loop.submit(lambda s: s.set_body_acceleration(linear, swirl))
         self._push_until = time.monotonic() + self.get_parameter("command_timeout").value
 
     def _on_vortex(self, msg):
-        try:
-            if self.solver.dim == 2:
-                raise ValueError("a 2D scene has no vertical axis to stir about")
-            self.solver.set_vortex(msg.x, msg.y, self.get_parameter("vortex_radius").value,
-                                   self.get_parameter("vortex_strength").value)
-        except ValueError as exc:
-            return self._refuse("vortex", str(exc))
+        if self.solver.dim == 2:
+            return self._refuse("vortex", "a 2D scene has no vertical axis to stir about")
+        radius, strength = self.get_parameter("vortex_radius").value, self.get_parameter("vortex_strength").value
+
+        def stir(s):
+            try:
+                s.set_vortex(msg.x, msg.y, radius, strength)
+            except ValueError as exc:
+                self._refuse("vortex", str(exc))
+        self.loop.submit(stir)
         self._vortex_until = time.monotonic() + self.get_parameter("command_timeout").value
 
     def _on_droplet(self, msg):
-        try:
-            added = self.solver.add_droplet((msg.x, msg.y, msg.z), self.get_parameter("droplet_radius").value)
-        except (ValueError, ParticleCapacityError) as exc:
-            return self._refuse("droplet", str(exc))
-        self.get_logger().info(f"droplet of {added} particles at ({msg.x:.3f}, {msg.y:.3f}, {msg.z:.3f}); "
-                               f"{self.solver.n} particles")
+        radius = self.get_parameter("droplet_radius").value
+
+        def drop(s):
+            try:
+                added = s.add_droplet((msg.x, msg.y, msg.z), radius)
+            except (ValueError, ParticleCapacityError) as exc:
+                return self._refuse("droplet", str(exc))
+            self.get_logger().info(f"droplet of {added} particles at ({msg.x:.3f}, {msg.y:.3f}, "
+                                   f"{msg.z:.3f}); {s.n} particles")
+        self.loop.submit(drop)
 
     def _on_reset(self, request, response):
-        self.solver.reset()
-        self._pending = {name: self.get_parameter(name).value for name in LIVE_FLUID}
-        self._apply_pending()
-        self._push_until = self._vortex_until = -math.inf
+        values = {name: self.get_parameter(name).value for name in LIVE_FLUID}
+
+        def reset(s):
+            s.reset()
+            s.set_parameters(**values)
+        try:
+            self.loop.submit(reset).wait(10.0)
+        except (TimeoutError, ValueError) as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        self._push_until = self._vortex_until = math.inf
         response.success, response.message = True, f"back to the start of {self.solver.scene.name}"
         return response
 
     def _on_pause(self, request, response):
-        self._paused = bool(request.data)
-        response.success, response.message = True, "paused" if self._paused else "running"
+        paused = bool(request.data)
+        self.loop.submit(lambda s: setattr(self.loop, "paused", paused)).wait(10.0)
+        response.success, response.message = True, "paused" if paused else "running"
         return response
 
-    # ------------------------------------------------------------- stepping
-    def _tick(self):
-        t0 = time.perf_counter()
-        period = 1.0 / self.get_parameter("rate_hz").value
+    def _on_diverged(self, exc):
+        self.get_logger().error(f"{exc}; paused with the last finite state (call ~/reset)")
+
+    # ------------------------------------------------------------ publishing
+    def _lapse_commands(self):
         now = time.monotonic()
         if now > self._push_until:
-            self.solver.set_body_acceleration((0.0, 0.0, 0.0), 0.0)
+            self._push_until = math.inf
+            self.loop.submit(lambda s: s.set_body_acceleration((0.0, 0.0, 0.0), 0.0))
         if now > self._vortex_until:
-            self.solver.clear_vortex()
-        self._apply_pending()
-        sim0 = self.solver.time
-        if not self._paused:
-            try:
-                # leave a quarter of the period for publishing and callbacks
-                self.solver.advance(period, deadline=t0 + 0.75 * period)
-            except SimulationDiverged as exc:
-                self._paused = True
-                self.get_logger().error(f"{exc}; paused with the last finite state (call ~/reset)")
-        t1 = time.perf_counter()
-        fields = [f for f in self.get_parameter("point_fields").value if f]
-        self.cloud_pub.publish(messages.point_cloud(messages.cloud_columns(self.solver, fields),
-                                                    self._header()))
-        t2 = time.perf_counter()
-        st = self._stats
-        st["ticks"] += 1
-        st["sim"] += self.solver.time - sim0
-        st["step_wall"] += t1 - t0
-        st["publish_wall"] += t2 - t1
+            self._vortex_until = math.inf
+            self.loop.submit(lambda s: s.clear_vortex())
 
-    def _reset_stats(self):
-        self._stats = {"since": time.perf_counter(), "ticks": 0, "sim": 0.0, "step_wall": 0.0,
-                       "publish_wall": 0.0}
+    def _publish(self):
+        self._lapse_commands()
+        t0 = time.perf_counter()
+        snap = self.loop.latest
+        if snap.serial != self._published_serial:  # a new state: stamp it now
+            self._published_serial, self._stamp = snap.serial, self.get_clock().now().to_msg()
+        fields = [f for f in self.get_parameter("point_fields").value if f]
+        self.cloud_pub.publish(messages.point_cloud(messages.cloud_columns(snap, fields),
+                                                    self._header(self._stamp)))
+        self._publish_wall += time.perf_counter() - t0
+        self._publishes += 1
 
     def _publish_diagnostics(self):
-        st, s = self._stats, self.solver
-        ticks = max(st["ticks"], 1)
-        elapsed = time.perf_counter() - st["since"]
-        rtf = st["sim"] / elapsed
-        worst, mean = s.density_error()
+        st, s, snap = self.loop.stats(), self.solver, self.loop.latest
+        rtf = st["sim"] / st["wall"]
+        e = np.abs(snap.densities / s.fluid.rest_density - 1.0)
         safeguards = s.retries + s.dt_floor_hits
         level, message = DiagnosticStatus.OK, "running"
-        if self._paused:
+        if self.loop.paused:
             level, message = DiagnosticStatus.WARN, "paused"
         elif rtf < 0.95:
             level, message = DiagnosticStatus.WARN, f"behind real time (factor {rtf:.2f})"
@@ -267,13 +281,16 @@ class TankNode(Node):
             level, message = DiagnosticStatus.WARN, (f"safeguard fired: {s.retries} steps redone, "
                                                      f"{s.dt_floor_hits} at dt_min")
         self._safeguards_seen = safeguards
-        values = {"particles": s.n, "dt_s": s.last_dt, "substeps": s.last_substeps,
-                  "step_ms": 1e3 * st["step_wall"] / ticks, "publish_ms": 1e3 * st["publish_wall"] / ticks,
-                  "realtime_factor": rtf, "publish_rate_hz": st["ticks"] / elapsed,
-                  "max_density_error": worst, "mean_density_error": mean, "sim_time_s": s.time,
-                  "steps_redone": s.retries, "dt_min_hits": s.dt_floor_hits}
+        values = {"particles": len(snap.positions), "dt_s": s.last_dt,
+                  "substeps_per_period": st["steps"] / max(st["advances"], 1),
+                  "step_ms": 1e3 * st["step_wall"] / max(st["advances"], 1),
+                  "publish_ms": 1e3 * self._publish_wall / max(self._publishes, 1),
+                  "publish_rate_hz": self._publishes / st["wall"],
+                  "new_states_per_s": st["advances"] / st["wall"], "realtime_factor": rtf,
+                  "max_density_error": float(e.max()), "mean_density_error": float(e.mean()),
+                  "sim_time_s": snap.sim_time, "steps_redone": s.retries, "dt_min_hits": s.dt_floor_hits}
+        self._publish_wall, self._publishes = 0.0, 0
         self.diag_pub.publish(messages.diagnostics(self._header(), "sph_ros: tank", level, message, values))
-        self._reset_stats()
 
 
 def run(stop, args=None):

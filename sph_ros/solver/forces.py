@@ -2,7 +2,8 @@
 
 Every loop runs over particles i in ``prange`` and writes only row i of its
 outputs, so threads never race and the result does not depend on the thread
-count. The physics of one pair lives in ``_pair_terms`` and of one particle in
+count; every compiled loop releases the GIL (``nogil``), so a publisher thread
+runs beside the solver. The physics of one pair lives in ``_pair_terms`` and of one particle in
 ``_acceleration``; the grid loops and the thesis's all-pairs loops (kept as the
 O(n²) baseline of the benchmark) both call them.
 
@@ -23,7 +24,7 @@ from .neighbours import axis_window, particle_cell, row_range
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # never 'nnan'/'ninf': NaN must stay detectable
 
 
-@njit(parallel=True, fastmath=FASTMATH, cache=True)
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, mass, c_poly6,
                      rest_density, stiffness, density, pressure, pressure_term, volume,
                      neighbour_list, stride, neighbour_count):
@@ -124,7 +125,7 @@ def _acceleration(i, position, density, sums, viscosity, surface_tension, thresh
     accel[i, 0], accel[i, 1], accel[i, 2] = ax, ay, az
 
 
-@njit(parallel=True, fastmath=FASTMATH, cache=True)
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def accelerations(position, velocity_est, pressure_term, volume, density, n, neighbour_list,
                   stride, neighbour_count, h, mass, c_poly6, c_spiky, c_visc, dim,
                   viscosity, surface_tension, threshold, use_viscosity, use_surface_tension,
@@ -148,7 +149,7 @@ def accelerations(position, velocity_est, pressure_term, volume, density, n, nei
                       viscosity, surface_tension, threshold, forcing, accel)
 
 
-@njit(parallel=True, fastmath=FASTMATH, cache=True)
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def all_pairs_density_pressure(position, n, h, mass, c_poly6, rest_density, stiffness,
                                density, pressure, pressure_term, volume):
     """The thesis's O(n²) density: every particle tests every other one."""
@@ -167,7 +168,7 @@ def all_pairs_density_pressure(position, n, h, mass, c_poly6, rest_density, stif
         volume[i] = mass / rho
 
 
-@njit(parallel=True, fastmath=FASTMATH, cache=True)
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def all_pairs_accelerations(position, velocity_est, pressure_term, volume, density, n,
                             h, mass, c_poly6, c_spiky, c_visc, dim, viscosity, surface_tension,
                             threshold, use_viscosity, use_surface_tension, forcing, accel):

@@ -7,7 +7,7 @@ import math
 from numba import njit, prange
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def kick(velocity, accel, n, dt, out):
     """out = v + Δt a: the leap-frog kick (``out`` is ``velocity``), or the velocity
     at the integer time from the half-step one (model.md 5.3)."""
@@ -16,7 +16,7 @@ def kick(velocity, accel, n, dt, out):
             out[i, k] = velocity[i, k] + dt * accel[i, k]
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def drift_and_collide(position, velocity, n, dt, centre, half_extent, restitution):
     """x ← x + Δt v, then push every particle that left the box back onto its wall.
 
@@ -57,7 +57,7 @@ def _sign(x):
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def motion_extremes(velocity, accel, n):
     """(max |v| in m/s, max |a| in m/s², number of non-finite components in v and a)."""
     v2max = 0.0

@@ -64,14 +64,14 @@ def particle_cell(position, i, nx, ny, nz, ix, iy, iz):
             cell_coordinate(position[i, 2], iz, nz))
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def _cell_indices(position, n, cell, nx, ny, nz, ix, iy, iz, reach):
     for i in prange(n):
         cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
         cell[i] = cx + nx * (cy + ny * cz)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _counting_sort(cell, n, n_cells, cell_start, order):
     """Stable counting sort: ``order`` lists particles cell by cell; cell c holds
     sorted indices cell_start[c] .. cell_start[c+1]-1."""
@@ -87,7 +87,7 @@ def _counting_sort(cell, n, n_cells, cell_start, order):
         cursor[c] += 1
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, nogil=True)
 def permute_rows(source, order, n, target):
     """target[k] = source[order[k]] for the first n rows (a gather, race-free)."""
     for k in prange(n):
@@ -130,7 +130,7 @@ def grid_neighbour_pairs(position, grid, h):
     return {(min(order[a], order[b]), max(order[a], order[b])) for a, b in pairs}
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _grid_pairs(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h):
     h2 = h * h
     out = []

@@ -1,0 +1,148 @@
+"""Run a solver against the wall clock in a thread of its own (no ROS here).
+
+The thread advances the simulation one period at a time and then waits for
+the next period boundary; when a period takes longer than a period of wall
+time, it starts the next one at once and does not catch up, so lag never piles
+up and the real-time factor simply drops below 1. After each advance it
+leaves an immutable ``Snapshot`` that any other thread may read (and publish
+at a steady rate) without touching the solver.
+
+The solver is used by this thread only (its Numba parallel code must not be
+called from two threads at once): everything else reaches it through
+``submit``, whose functions run between steps.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .solver import SimulationDiverged
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A copy of the state after an advance (arrays in the solver's units)."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    densities: np.ndarray
+    pressures: np.ndarray
+    sim_time: float
+    wall_time: float        # time.time() when taken
+    serial: int             # counts snapshots: a new number means a new state
+
+
+class Request:
+    """A function to run on the solver thread; ``wait`` returns its result or raises its error."""
+
+    def __init__(self, fn):
+        self.fn, self._done, self._result, self._error = fn, threading.Event(), None, None
+
+    def run(self, solver):
+        try:
+            self._result = self.fn(solver)
+        except Exception as exc:  # handed to the waiting caller, who decides
+            self._error = exc
+        self._done.set()
+
+    def wait(self, timeout=None):
+        if not self._done.wait(timeout):
+            raise TimeoutError("the simulation thread did not answer in time")
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+
+class RealtimeLoop:
+    """Steps ``solver`` by ``period`` s of simulated time per ``period`` s of wall time."""
+
+    def __init__(self, solver, period, on_diverged=None):
+        self.solver = solver
+        self.period = period
+        self.paused = False
+        self.on_diverged = on_diverged
+        self._requests = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._serial = 0
+        self._stats_lock = threading.Lock()
+        self._reset_stats()
+        self.latest = self._snapshot()
+        self._thread = threading.Thread(target=self._run, name="sph_ros-solver", daemon=True)
+
+    def start(self):
+        self._thread.start()
+
+    def stop(self, timeout=10.0):
+        self._stop.set()
+        self._thread.join(timeout)
+
+    def submit(self, fn):
+        """Queue ``fn(solver)`` to run between steps; returns its ``Request``."""
+        request = Request(fn)
+        self._requests.put(request)
+        return request
+
+    def stats(self):
+        """Figures since the last call: simulated and wall seconds, advances, steps, and
+        the seconds spent stepping; then starts counting anew."""
+        with self._stats_lock:
+            out = dict(self._stats, wall=time.perf_counter() - self._stats["since"])
+            self._reset_stats()
+        return out
+
+    def _reset_stats(self):
+        self._stats = {"since": time.perf_counter(), "sim": 0.0, "advances": 0, "steps": 0,
+                       "step_wall": 0.0}
+
+    def _snapshot(self):
+        s = self.solver
+        self._serial += 1
+        return Snapshot(s.positions.copy(), s.velocities.copy(), s.densities.copy(), s.pressures.copy(),
+                        s.time, time.time(), self._serial)
+
+    def _drain(self):
+        changed = False
+        while True:
+            try:
+                request = self._requests.get_nowait()
+            except queue.Empty:
+                return changed
+            request.run(self.solver)
+            changed = True
+
+    def _run(self):
+        next_tick = time.perf_counter()
+        while not self._stop.is_set():
+            changed = self._drain()
+            if self.paused:
+                if changed:  # e.g. a reset or a droplet while paused: show it
+                    self.latest = self._snapshot()
+                self._stop.wait(0.01)
+                next_tick = time.perf_counter()
+                continue
+            t0 = time.perf_counter()
+            sim0, steps0 = self.solver.time, self.solver.steps
+            try:
+                self.solver.advance(self.period, deadline=t0 + self.period)
+            except SimulationDiverged as exc:
+                self.paused = True
+                if self.on_diverged:
+                    self.on_diverged(exc)
+            t1 = time.perf_counter()
+            self.latest = self._snapshot()
+            with self._stats_lock:
+                st = self._stats
+                st["sim"] += self.solver.time - sim0
+                st["advances"] += 1
+                st["steps"] += self.solver.steps - steps0
+                st["step_wall"] += t1 - t0
+            next_tick += self.period
+            now = time.perf_counter()
+            if next_tick < now:
+                next_tick = now  # behind: start the next period now, never catch up
+            else:
+                self._stop.wait(next_tick - now)
