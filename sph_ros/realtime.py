@@ -39,8 +39,9 @@ class Snapshot:
 class Request:
     """A function to run on the solver thread; ``wait`` returns its result or raises its error."""
 
-    def __init__(self, fn):
-        self.fn, self._done, self._result, self._error = fn, threading.Event(), None, None
+    def __init__(self, fn, changes_state):
+        self.fn, self.changes_state = fn, changes_state
+        self._done, self._result, self._error = threading.Event(), None, None
 
     def run(self, solver):
         try:
@@ -80,9 +81,10 @@ class RealtimeLoop:
         self._stop.set()
         self._thread.join(timeout)
 
-    def submit(self, fn):
-        """Queue ``fn(solver)`` to run between steps; returns its ``Request``."""
-        request = Request(fn)
+    def submit(self, fn, changes_state=True):
+        """Queue ``fn(solver)`` to run between steps; returns its ``Request``. A request that
+        may change the state (a droplet, a reset) refreshes the snapshot while paused."""
+        request = Request(fn, changes_state)
         self._requests.put(request)
         return request
 
@@ -112,14 +114,14 @@ class RealtimeLoop:
             except queue.Empty:
                 return changed
             request.run(self.solver)
-            changed = True
+            changed = changed or request.changes_state
 
     def _run(self):
         next_tick = time.perf_counter()
         while not self._stop.is_set():
             changed = self._drain()
             if self.paused:
-                if changed:  # e.g. a reset or a droplet while paused: show it
+                if changed:  # a reset or a droplet while paused: show it
                     self.latest = self._snapshot()
                 self._stop.wait(0.01)
                 next_tick = time.perf_counter()

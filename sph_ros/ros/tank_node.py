@@ -238,7 +238,7 @@ class TankNode(Node):
 
     def _on_pause(self, request, response):
         paused = bool(request.data)
-        self.loop.submit(lambda s: setattr(self.loop, "paused", paused)).wait(10.0)
+        self.loop.submit(lambda s: setattr(self.loop, "paused", paused), changes_state=False).wait(10.0)
         response.success, response.message = True, "paused" if paused else "running"
         return response
 

@@ -1,0 +1,86 @@
+"""The real-time loop: requests run between steps, lag never piles up (no ROS)."""
+import threading
+import time
+
+import numpy as np
+
+from sph_ros.realtime import RealtimeLoop
+from sph_ros.solver import Solver
+
+
+class SlowSolver:
+    """Stands in for a solver whose advance takes ``cost`` seconds of wall time."""
+
+    def __init__(self, cost):
+        self.cost, self.time, self.steps = cost, 0.0, 0
+        self.positions = self.velocities = np.zeros((1, 3))
+        self.densities = self.pressures = np.zeros(1)
+        self.calls = []
+
+    def advance(self, duration, deadline=None):
+        self.calls.append(threading.current_thread().name)
+        time.sleep(self.cost)
+        self.time += duration
+        self.steps += 1
+
+
+def wait_until(cond, timeout=10):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def test_slow_solver_falls_behind_without_catching_up():
+    period = 0.01
+    solver = SlowSolver(cost=3 * period)
+    loop = RealtimeLoop(solver, period)
+    loop.start()
+    try:
+        assert wait_until(lambda: solver.steps >= 10)
+        loop.stats()
+        assert wait_until(lambda: solver.steps >= 25)
+        slow = loop.stats()
+        solver.cost = 0.0  # the load goes away: no burst of catch-up periods follows
+        assert wait_until(lambda: solver.steps >= 40)
+        loop.stats()
+        assert wait_until(lambda: solver.steps >= 60)
+        fast = loop.stats()
+    finally:
+        loop.stop()
+    assert slow["sim"] / slow["wall"] < 0.6          # behind: about 1/3 of real time
+    assert fast["sim"] <= fast["wall"] + 2 * period  # never ahead of the wall clock
+    assert set(solver.calls) == {"sph_ros-solver"}   # only the loop's thread touches the solver
+
+
+def test_requests_run_on_the_solver_thread_in_order():
+    loop = RealtimeLoop(Solver.from_scene("dam_break_2d"), 1 / 60)
+    loop.start()
+    try:
+        names = []
+        loop.submit(lambda s: names.append(threading.current_thread().name))
+        n = loop.submit(lambda s: s.add_droplet((0.8, 0.0, 0.5), 0.04)).wait(10)
+        assert n > 0 and names == ["sph_ros-solver"]
+        assert wait_until(lambda: len(loop.latest.positions) == 400 + n)
+        try:
+            loop.submit(lambda s: s.add_droplet((9.0, 0.0, 0.5), 0.04)).wait(10)
+            raise AssertionError("a droplet outside the tank must raise in the caller")
+        except ValueError as exc:
+            assert "does not fit" in str(exc)
+    finally:
+        loop.stop()
+
+
+def test_pause_freezes_the_snapshot():
+    loop = RealtimeLoop(Solver.from_scene("dam_break_2d"), 1 / 60)
+    loop.start()
+    try:
+        loop.submit(lambda s: setattr(loop, "paused", True), changes_state=False).wait(10)
+        frozen = loop.latest
+        assert not wait_until(lambda: loop.latest.serial != frozen.serial, timeout=0.3)
+        loop.submit(lambda s: setattr(loop, "paused", False), changes_state=False).wait(10)
+        assert wait_until(lambda: loop.latest.sim_time > frozen.sim_time)
+    finally:
+        loop.stop()
