@@ -24,10 +24,15 @@ $(BUILD_STAMP): $(STAMP) $(SOURCES)
 
 build: $(BUILD_STAMP)
 
-# the main job: the tank node with the default scene until Ctrl-C (or DURATION=seconds)
+# the main job: the tank node with the default scene, recording MCAP and Rerun into a run
+# folder, until Ctrl-C (or DURATION=seconds)
+RUN_DIR ?= runs/$(shell date +%Y%m%d-%H%M%S)
 run: build
+	mkdir -p $(RUN_DIR) && echo "run folder: $(RUN_DIR) (tank.mcap, tank.rrd)"
 	source $(VENV)/bin/activate && source install/setup.bash && \
-	  $(if $(DURATION),timeout --preserve-status -s INT $(DURATION)) install/sph_ros/lib/sph_ros/tank --ros-args --params-file config/tank.yaml
+	  $(if $(DURATION),timeout --preserve-status -s INT $(DURATION)) install/sph_ros/lib/sph_ros/tank \
+	  --ros-args --params-file config/tank.yaml -p mcap_path:=$(RUN_DIR)/tank.mcap -p rerun:=$(RUN_DIR)/tank.rrd
+	@echo "recorded: $(RUN_DIR)/tank.mcap $(RUN_DIR)/tank.rrd  (replay: install/sph_ros/lib/sph_ros/replay $(RUN_DIR)/tank.mcap; view: .venv/bin/rerun $(RUN_DIR)/tank.rrd)"
 
 test: build
 	source $(VENV)/bin/activate && source install/setup.bash && cd test && python -m pytest -q -p no:cacheprovider .

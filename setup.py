@@ -26,6 +26,8 @@ setup(
             "bench = sph_ros.bench:main",
             "tank = sph_ros.ros:tank_main",
             "node_bench = sph_ros.ros.node_bench:main",
+            "replay = sph_ros.recording.replay:main",
+            "recover = sph_ros.recording.bag:recover_main",
         ],
     },
 )

@@ -12,3 +12,9 @@
     vortex_strength: 8.0       # m/s², peak tangential acceleration
     droplet_radius: 0.04       # m
     max_particles: 0           # 0 = the scene's max_particles
+    mcap_path: ""              # .mcap to record (rosbag2-compatible); empty = off
+    mcap_compression: zstd     # zstd, lz4 or none
+    mcap_decimation: 1         # record every k-th cloud
+    rerun: "off"               # off, a path ending in .rrd, serve, or a viewer address
+    rerun_decimation: 2        # log every k-th cloud to Rerun
+    rerun_colour_field: speed  # speed, density or pressure

@@ -22,11 +22,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, Twist
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+                                ParameterEvent, ParameterType, SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
@@ -36,7 +37,9 @@ from visualization_msgs.msg import Marker
 from ..realtime import RealtimeLoop
 from ..scene import load_scene
 from ..solver import FLUID_PARAMETERS, ParticleCapacityError, Solver
+from ..recording.bag import Qos
 from . import messages
+from .recorder import Recorder
 
 LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
 WARN_PERIOD_S = 2.0  # rate limit of the warnings about refused commands
@@ -79,7 +82,7 @@ class TankNode(Node):
         self._push_until = self._vortex_until = math.inf  # inf: nothing to lapse
         self._published_serial, self._stamp = None, None
         self._safeguards_seen = 0
-        self._publish_wall, self._publishes = 0.0, 0
+        self._publish_wall, self._publishes, self._clouds_seen = 0.0, 0, 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._declare_node_parameters(scene)
         self.loop = RealtimeLoop(self.solver, 1.0 / self.get_parameter("rate_hz").value,
@@ -98,7 +101,10 @@ class TankNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.marker_pub = self.create_publisher(Marker, "~/tank_marker", latched)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.marker_pub.publish(messages.tank_marker(scene.tank_size, self._header(), scene.dim))
+        self._start_recorders(scene, reliability)
+        marker = messages.tank_marker(scene.tank_size, self._header(), scene.dim)
+        self.marker_pub.publish(marker)
+        self.recorder.message("/tank/tank_marker", serialize_message(marker))
 
         self.create_subscription(Twist, "~/push", self._on_push, 10)
         self.create_subscription(Point, "~/vortex", self._on_vortex, 10)
@@ -115,7 +121,40 @@ class TankNode(Node):
 
     def destroy_node(self):
         self.loop.stop()
+        self.recorder.close()
         return super().destroy_node()
+
+    def _start_recorders(self, scene, reliability):
+        p = self.get_parameter
+        self.recorder = Recorder(self.get_logger(), p("mcap_path").value, p("mcap_compression").value,
+                                 p("rerun").value, scene.tank_size, scene.fluid.particle_radius(scene.dim),
+                                 p("rerun_colour_field").value)
+        cloud_qos = Qos("best_effort" if reliability == ReliabilityPolicy.BEST_EFFORT else "reliable", depth=2)
+        for topic, type_name, qos in (
+                ("/tank/particles", "sensor_msgs/msg/PointCloud2", cloud_qos),
+                ("/tank/tank_marker", "visualization_msgs/msg/Marker", Qos(durability="transient_local", depth=1)),
+                ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos()),
+                ("/tank/push", "geometry_msgs/msg/Twist", Qos()),
+                ("/tank/vortex", "geometry_msgs/msg/Point", Qos()),
+                ("/tank/droplet", "geometry_msgs/msg/Point", Qos()),
+                ("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos(depth=1000))):
+            self.recorder.add_topic(topic, type_name, qos)
+        if self.recorder.bag is not None:
+            self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 100)
+
+    def _on_parameter_event(self, event):
+        if event.node == self.get_fully_qualified_name():
+            self.recorder.message("/parameter_events", serialize_message(event))
+            changed = ", ".join(f"{q.name}" for q in event.changed_parameters)
+            if changed:
+                self._record_event(f"parameters changed: {changed}")
+
+    def _record_event(self, text):
+        self.recorder.event(self.loop.latest.sim_time, self.get_clock().now().nanoseconds, text)
+
+    def _record_command(self, topic, msg, text):
+        self.recorder.message(topic, serialize_message(msg))
+        self._record_event(text)
 
     # ------------------------------------------------------------ parameters
     def _declare_node_parameters(self, scene):
@@ -138,6 +177,22 @@ class TankNode(Node):
         d("vortex_strength", 8.0, _float_descriptor("peak tangential acceleration of a vortex, m/s²",
                                                     0.0, 1000.0))
         d("droplet_radius", 0.04, _float_descriptor("radius of a droplet, m", 0.005, 1.0))
+        text = ParameterType.PARAMETER_STRING
+        d("mcap_path", "", ParameterDescriptor(
+            type=text, read_only=True, description="the .mcap to record (rosbag2-compatible); empty = off"))
+        d("mcap_compression", "zstd", ParameterDescriptor(
+            type=text, read_only=True, description="chunk compression of the bag: zstd, lz4 or none"))
+        d("mcap_decimation", 1, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description="record every k-th particle cloud",
+            integer_range=[IntegerRange(from_value=1, to_value=10_000)]))
+        d("rerun", "off", ParameterDescriptor(
+            type=text, read_only=True,
+            description="Rerun logging: off, a path ending in .rrd, serve (web viewer), or a viewer address"))
+        d("rerun_decimation", 2, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, description="log every k-th particle cloud to Rerun",
+            integer_range=[IntegerRange(from_value=1, to_value=10_000)]))
+        d("rerun_colour_field", "speed", ParameterDescriptor(
+            type=text, read_only=True, description="colour of the Rerun points: speed, density or pressure"))
         for name in LIVE_FLUID:
             spec = FLUID_PARAMETERS[name]
             d(name, getattr(scene.fluid, name), _float_descriptor(
@@ -154,6 +209,11 @@ class TankNode(Node):
                     return SetParametersResult(successful=False, reason=str(exc))
             elif p.name == "qos" and v not in ("reliable", "best_effort"):
                 return SetParametersResult(successful=False, reason="qos must be reliable or best_effort")
+            elif p.name == "mcap_compression" and v not in ("zstd", "lz4", "none"):
+                return SetParametersResult(successful=False, reason="mcap_compression must be zstd, lz4 or none")
+            elif p.name == "rerun_colour_field" and v not in ("speed", "density", "pressure"):
+                return SetParametersResult(successful=False,
+                                           reason="rerun_colour_field must be speed, density or pressure")
             elif p.name == "point_fields":
                 try:
                     messages.check_point_fields([f for f in v if f])
@@ -189,6 +249,7 @@ class TankNode(Node):
     def _on_push(self, msg):
         linear = (msg.linear.x, msg.linear.y, msg.linear.z)
         swirl = msg.angular.z
+        self._record_command("/tank/push", msg, f"push {linear} m/s², swirl {swirl} rad/s²")
         if not all(math.isfinite(v) for v in linear + (swirl,)):
             return self._refuse("push", f"non-finite Twist linear={linear} angular.z={swirl}")
         if self.solver.dim == 2:
@@ -197,6 +258,7 @@ class TankNode(Node):
         self._push_until = time.monotonic() + self.get_parameter("command_timeout").value
 
     def _on_vortex(self, msg):
+        self._record_command("/tank/vortex", msg, f"vortex at ({msg.x:.3f}, {msg.y:.3f}) m")
         if self.solver.dim == 2:
             return self._refuse("vortex", "a 2D scene has no vertical axis to stir about")
         radius, strength = self.get_parameter("vortex_radius").value, self.get_parameter("vortex_strength").value
@@ -210,6 +272,7 @@ class TankNode(Node):
         self._vortex_until = time.monotonic() + self.get_parameter("command_timeout").value
 
     def _on_droplet(self, msg):
+        self._record_command("/tank/droplet", msg, f"droplet at ({msg.x:.3f}, {msg.y:.3f}, {msg.z:.3f}) m")
         radius = self.get_parameter("droplet_radius").value
 
         def drop(s):
@@ -262,10 +325,24 @@ class TankNode(Node):
         if snap.serial != self._published_serial:  # a new state: stamp it now
             self._published_serial, self._stamp = snap.serial, self.get_clock().now().to_msg()
         fields = [f for f in self.get_parameter("point_fields").value if f]
-        self.cloud_pub.publish(messages.point_cloud(messages.cloud_columns(snap, fields),
-                                                    self._header(self._stamp)))
-        self._publish_wall += time.perf_counter() - t0
+        cloud = messages.point_cloud(messages.cloud_columns(snap, fields), self._header(self._stamp))
+        self.cloud_pub.publish(cloud)
         self._publishes += 1
+        self._record_cloud(cloud, snap)
+        self._publish_wall += time.perf_counter() - t0
+
+    def _record_cloud(self, cloud, snap):
+        self._clouds_seen += 1
+        if self.recorder.bag is not None and self._clouds_seen % self.get_parameter("mcap_decimation").value == 0:
+            self.recorder.message("/tank/particles", serialize_message(cloud))
+        if self.recorder.rerun is not None and self._clouds_seen % self.get_parameter("rerun_decimation").value == 0:
+            stamp = self._stamp.sec * 1_000_000_000 + self._stamp.nanosec
+            self.recorder.particles(snap, stamp, self.get_parameter("rerun_colour_field").value)
+            e = np.abs(snap.densities / self.solver.fluid.rest_density - 1.0)
+            self.recorder.series(snap.sim_time, stamp, {
+                "particles": len(snap.positions), "dt_s": self.solver.last_dt,
+                "max_density_error": float(e.max()), "mean_density_error": float(e.mean()),
+                "kinetic_energy_j": 0.5 * self.solver.fluid.particle_mass * float(np.sum(snap.velocities ** 2))})
 
     def _publish_diagnostics(self):
         st, s, snap = self.loop.stats(), self.solver, self.loop.latest
@@ -289,8 +366,13 @@ class TankNode(Node):
                   "new_states_per_s": st["advances"] / st["wall"], "realtime_factor": rtf,
                   "max_density_error": float(e.max()), "mean_density_error": float(e.mean()),
                   "sim_time_s": snap.sim_time, "steps_redone": s.retries, "dt_min_hits": s.dt_floor_hits}
+        values["recorder_dropped"] = self.recorder.dropped
         self._publish_wall, self._publishes = 0.0, 0
-        self.diag_pub.publish(messages.diagnostics(self._header(), "sph_ros: tank", level, message, values))
+        diag = messages.diagnostics(self._header(), "sph_ros: tank", level, message, values)
+        self.diag_pub.publish(diag)
+        self.recorder.message("/diagnostics", serialize_message(diag))
+        self.recorder.series(snap.sim_time, self.get_clock().now().nanoseconds,
+                             {"realtime_factor": rtf, "substeps": values["substeps_per_period"]})
 
 
 def run(stop, args=None):

@@ -1,0 +1,1 @@
+"""Recording and replay: rosbag2-compatible MCAP, Rerun, replay and recovery."""

@@ -1,0 +1,91 @@
+"""Logging the water to Rerun: particles, the tank, time series and events.
+
+Target: a path ending in ``.rrd`` (saved), ``serve`` (a gRPC server plus the web
+viewer, on this machine), or a viewer address such as
+``rerun+http://127.0.0.1:9876/proxy`` (connect). Two timelines: ``sim_time``
+(simulated seconds) and ``ros_time`` (the node clock).
+"""
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+SERIES = ("realtime_factor", "dt_s", "substeps", "max_density_error", "mean_density_error",
+          "kinetic_energy_j", "particles")
+
+
+def colour_map(values, low=None, high=None):
+    """RGB uint8 colours for ``values``: blue (low) to white to red (high)."""
+    values = np.asarray(values, float)
+    lo = np.nanmin(values) if low is None else low
+    hi = np.nanmax(values) if high is None else high
+    t = np.clip((values - lo) / (hi - lo if hi > lo else 1.0), 0.0, 1.0)[:, None]
+    blue, white, red = np.array([40, 90, 220.0]), np.array([245, 245, 245.0]), np.array([220, 40, 40.0])
+    rgb = np.where(t < 0.5, blue + (white - blue) * 2 * t, white + (red - white) * (2 * t - 1))
+    return rgb.astype(np.uint8)
+
+
+def blueprint():
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="tank", origin="/tank"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="real-time factor", origin="/metrics/realtime_factor"),
+                rrb.TimeSeriesView(name="density error", contents=["/metrics/max_density_error",
+                                                                   "/metrics/mean_density_error"]),
+                rrb.TimeSeriesView(name="Δt and substeps", contents=["/metrics/dt_s", "/metrics/substeps"]),
+                rrb.TimeSeriesView(name="energy and count", contents=["/metrics/kinetic_energy_j",
+                                                                      "/metrics/particles"]),
+                rrb.TextLogView(name="commands", origin="/events"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+class RerunLogger:
+    """One Rerun recording of a run (not thread-safe: use from one thread)."""
+
+    def __init__(self, target, tank_size, particle_radius, colour_field="speed",
+                 application_id="sph_ros"):
+        self.rec = rr.RecordingStream(application_id)
+        self.target = target
+        self.url = None
+        if target == "serve":
+            self.url = self.rec.serve_grpc(default_blueprint=blueprint())
+            rr.serve_web_viewer(open_browser=False, connect_to=self.url)
+        elif target.endswith(".rrd"):
+            self.rec.save(target, default_blueprint=blueprint())
+        else:
+            self.rec.connect_grpc(target, default_blueprint=blueprint())
+        self.radius = float(particle_radius)
+        self.colour_field = colour_field
+        size = np.asarray(tank_size, float)
+        self.rec.log("tank/walls", rr.Boxes3D(centers=[size / 2], half_sizes=[size / 2],
+                                              colors=[[200, 200, 200]]), static=True)
+
+    def _time(self, sim_time, ros_time_ns):
+        self.rec.set_time("sim_time", duration=float(sim_time))
+        self.rec.set_time("ros_time", timestamp=np.datetime64(int(ros_time_ns), "ns"))
+
+    def log_particles(self, sim_time, ros_time_ns, positions, field_values=None):
+        """Particles as points of their physical radius (model.md 5.13), coloured by a field."""
+        self._time(sim_time, ros_time_ns)
+        colours = colour_map(field_values) if field_values is not None and len(field_values) else None
+        self.rec.log("tank/particles", rr.Points3D(positions, radii=self.radius, colors=colours))
+
+    def log_series(self, sim_time, ros_time_ns, values):
+        self._time(sim_time, ros_time_ns)
+        for key in SERIES:
+            if key in values:
+                self.rec.log(f"metrics/{key}", rr.Scalars(float(values[key])))
+
+    def log_event(self, sim_time, ros_time_ns, text, level="INFO"):
+        self._time(sim_time, ros_time_ns)
+        self.rec.log("events", rr.TextLog(text, level=level))
+
+    def close(self):
+        self.rec.flush()
+        self.rec.disconnect()
