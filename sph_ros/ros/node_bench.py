@@ -1,13 +1,17 @@
 """Benchmark of the running tank node, seen from another process.
 
     node_bench --particles 5000 20000 50000 --seconds 10
+    node_bench --particles 20000 --recorders none mcap-zstd mcap-lz4 mcap-none rerun all
+
 
 For each size it writes a scene scaled from ``--scene`` to about that many
 particles, starts the installed ``tank`` executable on it, and measures from a
 subscriber in this process: the achieved publish rate, the end-to-end latency
 (receive time − header stamp, one machine, one clock), the node's own figures
 from /diagnostics (publish time per message, step time, real-time factor) and
-the node's CPU use. Prints one JSON object per size and a summary table.
+the node's CPU use. With ``--recorders`` it also runs each recorder set-up and
+reports the recorded file sizes per minute. Prints one JSON object per run and
+a summary table.
 """
 from __future__ import annotations
 
@@ -49,8 +53,25 @@ def scaled_scene_file(scene_name, particles, directory):
     return path
 
 
-def measure(exe, scene_path, seconds, node):
-    proc = subprocess.Popen([exe, "--ros-args", "-p", f"scene:={scene_path}"],
+RECORDERS = {"none": {}, "mcap-zstd": {"mcap_compression": "zstd"}, "mcap-lz4": {"mcap_compression": "lz4"},
+             "mcap-none": {"mcap_compression": "none"}, "rerun": {"rerun": True},
+             "all": {"mcap_compression": "zstd", "rerun": True}}
+
+
+def recorder_args(name, directory):
+    """--ros-args -p pairs for a recorder set-up, and the files it writes."""
+    setup, args, files = RECORDERS[name], [], []
+    if "mcap_compression" in setup:
+        files.append(Path(directory) / f"{name}.mcap")
+        args += ["-p", f"mcap_path:={files[-1]}", "-p", f"mcap_compression:={setup['mcap_compression']}"]
+    if setup.get("rerun"):
+        files.append(Path(directory) / f"{name}.rrd")
+        args += ["-p", f"rerun:={files[-1]}"]
+    return args, files
+
+
+def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
+    proc = subprocess.Popen([exe, "--ros-args", "-p", f"scene:={scene_path}", *extra_args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     arrivals, latencies, diags = [], [], []
 
@@ -71,11 +92,13 @@ def measure(exe, scene_path, seconds, node):
         arrivals.clear(), latencies.clear(), diags.clear()
         cpu = psutil.Process(proc.pid)
         cpu.cpu_percent()
+        sizes0 = [f.stat().st_size if f.exists() else 0 for f in files]
         t0 = time.monotonic()
         while time.monotonic() - t0 < seconds:
             rclpy.spin_once(node, timeout_sec=0.05)
         cpu_percent = cpu.cpu_percent()
         window = time.monotonic() - t0
+        grown = [(f.stat().st_size if f.exists() else 0) - s0 for f, s0 in zip(files, sizes0)]
     finally:
         for s in subs:
             node.destroy_subscription(s)
@@ -90,7 +113,9 @@ def measure(exe, scene_path, seconds, node):
             "latency_ms_median": 1e3 * lat[len(lat) // 2], "latency_ms_p95": 1e3 * lat[int(0.95 * len(lat))],
             "publish_ms_per_message": mean("publish_ms"), "step_ms_per_tick": mean("step_ms"),
             "realtime_factor": mean("realtime_factor"), "node_publish_rate_hz": mean("publish_rate_hz"),
-            "node_cpu_percent": cpu_percent, "window_s": window}
+            "node_cpu_percent": cpu_percent, "window_s": window,
+            "recorded_mb_per_minute": {f.suffix[1:]: g / window * 60 / 1e6 for f, g in zip(files, grown)},
+            "recorder_dropped": mean("recorder_dropped") if values and "recorder_dropped" in values[0] else 0.0}
 
 
 def main(argv=None):
@@ -98,6 +123,8 @@ def main(argv=None):
     p.add_argument("--scene", default="dam_break_3d")
     p.add_argument("--particles", type=int, nargs="+", default=[5000, 20000, 50000])
     p.add_argument("--seconds", type=float, default=10.0, help="measuring window per size")
+    p.add_argument("--recorders", nargs="+", default=["none"], choices=sorted(RECORDERS),
+                   help="recorder set-ups to compare (each a separate run)")
     args = p.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     exe = str(Path(sys.argv[0]).resolve().parent / "tank")
@@ -108,18 +135,22 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.particles:
-            row = {"scene": args.scene, "target_particles": n,
-                   **measure(exe, scaled_scene_file(args.scene, n, tmp), args.seconds, node)}
-            print(json.dumps(row), flush=True)
-            rows.append(row)
+            scene_file = scaled_scene_file(args.scene, n, tmp)
+            for name in args.recorders:
+                extra, files = recorder_args(name, tmp)
+                row = {"scene": args.scene, "target_particles": n, "recorders": name,
+                       **measure(exe, scene_file, args.seconds, node, extra, files)}
+                print(json.dumps(row), flush=True)
+                rows.append(row)
     node.destroy_node()
     rclpy.try_shutdown()
-    print(f"{'particles':>9} {'rate Hz':>8} {'publish ms':>10} {'latency ms':>10} {'p95 ms':>7} "
-          f"{'RTF':>5} {'CPU %':>6}")
+    print(f"{'particles':>9} {'recorders':>10} {'rate Hz':>8} {'publish ms':>10} {'latency ms':>10} "
+          f"{'p95 ms':>7} {'RTF':>5} {'CPU %':>6}  MB/min")
     for r in rows:
-        print(f"{r['particles']:9d} {r['received_rate_hz']:8.1f} {r['publish_ms_per_message']:10.2f} "
-              f"{r['latency_ms_median']:10.2f} {r['latency_ms_p95']:7.2f} {r['realtime_factor']:5.2f} "
-              f"{r['node_cpu_percent']:6.0f}")
+        sizes = ", ".join(f"{k} {v:.0f}" for k, v in r["recorded_mb_per_minute"].items())
+        print(f"{r['particles']:9d} {r['recorders']:>10} {r['received_rate_hz']:8.1f} "
+              f"{r['publish_ms_per_message']:10.2f} {r['latency_ms_median']:10.2f} {r['latency_ms_p95']:7.2f} "
+              f"{r['realtime_factor']:5.2f} {r['node_cpu_percent']:6.0f}  {sizes}")
     return 0
 
 
