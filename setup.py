@@ -14,6 +14,7 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/config/scenes", glob("config/scenes/*.yaml")),
     ],
+    package_data={package_name: ["data/*.csv"]},
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="sph_ros maintainers",
@@ -28,6 +29,7 @@ setup(
             "node_bench = sph_ros.ros.node_bench:main",
             "replay = sph_ros.recording.replay:main",
             "recover = sph_ros.recording.bag:recover_main",
+            "report = sph_ros.report:main",
         ],
     },
 )

@@ -12,6 +12,7 @@
     vortex_strength: 8.0       # m/s², peak tangential acceleration
     droplet_radius: 0.04       # m
     max_particles: 0           # 0 = the scene's max_particles
+    # pressure_solver defaults to the scene's (wcsph | pcisph); settable while running
     mcap_path: ""              # .mcap to record (rosbag2-compatible); empty = off
     mcap_compression: zstd     # zstd, lz4 or none
     mcap_decimation: 1         # record every k-th cloud

@@ -12,7 +12,7 @@ sizes and corners as [x, z].
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import yaml
@@ -33,6 +33,20 @@ class TimeStepSettings:
     dt: float = 0.01
     cfl_factor: float = 0.4
     dt_min: float = 1.0e-6
+
+
+@dataclass(frozen=True)
+class PcisphSettings:
+    """Predictor-corrector iterations (Solenthaler & Pajarola 2009): iterate until the largest
+    predicted compression max(ρ*/ρ₀ − 1) is below ``density_error_target``, at least
+    ``min_iterations`` and at most ``max_iterations`` times."""
+
+    density_error_target: float = 0.01
+    min_iterations: int = 3
+    max_iterations: int = 50
+
+
+PRESSURE_SOLVERS = ("wcsph", "pcisph")
 
 
 @dataclass(frozen=True)
@@ -58,15 +72,16 @@ class Scene:
     surface_tension_enabled: bool = True
     time_step: TimeStepSettings = field(default_factory=TimeStepSettings)
     max_particles: int = 200_000
+    pressure_solver: str = "wcsph"       # wcsph (model.md) or pcisph
+    pcisph: PcisphSettings = field(default_factory=PcisphSettings)
 
     def scaled(self, factor: float) -> "Scene":
         """The same scene with tank and blocks scaled by ``factor`` (more particles, same fluid)."""
         def s(v):
             return tuple(c * factor for c in v)
-        return Scene(self.name, self.source, self.description, self.dim, s(self.tank_size),
-                     tuple(FluidBlock(s(b.min), s(b.max)) for b in self.blocks), self.fluid,
-                     self.viscosity_enabled, self.surface_tension_enabled, self.time_step,
-                     max(self.max_particles, int(self.max_particles * factor ** self.dim)))
+        return replace(self, tank_size=s(self.tank_size),
+                       blocks=tuple(FluidBlock(s(b.min), s(b.max)) for b in self.blocks),
+                       max_particles=max(self.max_particles, int(self.max_particles * factor ** self.dim)))
 
 
 SCHEMA = {
@@ -79,6 +94,8 @@ SCHEMA = {
     "terms": {"viscosity": bool, "surface_tension": bool},
     "time_step": {"mode": str, "dt": float, "cfl_factor": float, "dt_min": float},
     "max_particles": int,
+    "pressure_solver": str,
+    "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int},
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
 
@@ -214,9 +231,17 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
     max_particles = data.get("max_particles", 200_000)
     if max_particles < 1:
         raise SceneError(f"{source}: max_particles must be positive, got {max_particles}")
+    solver_name = data.get("pressure_solver", "wcsph")
+    if solver_name not in PRESSURE_SOLVERS:
+        raise SceneError(f"{source}: pressure_solver must be one of {PRESSURE_SOLVERS}, got {solver_name!r}")
+    pc = PcisphSettings(**data.get("pcisph", {}))
+    if not (0.0 < pc.density_error_target < 1.0 and 1 <= pc.min_iterations <= pc.max_iterations <= 1000):
+        raise SceneError(f"{source}: pcisph needs 0 < density_error_target < 1 and "
+                         f"1 ≤ min_iterations ≤ max_iterations ≤ 1000")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),
                  surface_tension_enabled=terms.get("surface_tension", True),
                  time_step=TimeStepSettings(ts.mode, float(ts.dt), float(ts.cfl_factor), float(ts.dt_min)),
-                 max_particles=max_particles)
+                 max_particles=max_particles, pressure_solver=solver_name,
+                 pcisph=PcisphSettings(float(pc.density_error_target), pc.min_iterations, pc.max_iterations))

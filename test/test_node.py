@@ -178,6 +178,19 @@ def test_parameters_set_read_back_and_refuse(tank, name):
     assert probe.next_cloud() is not None and np.isfinite(probe.next_cloud()[0]).all()
 
 
+def test_pressure_solver_switches_live(tank):
+    proc, probe = tank
+    req = SetParameters.Request()
+    for value, ok in (("pcisph", True), ("sph", False), ("wcsph", True)):
+        req.parameters = [Parameter(name="pressure_solver", value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value=value))]
+        result = call(probe.node, probe.set_client, req).results[0]
+        assert result.successful == ok, (value, result.reason)
+        p, _ = probe.next_cloud()
+        assert np.isfinite(p).all()
+    assert "pressure_solver must be one of" in result.reason or result.successful
+
+
 def test_stiff_and_viscous_stays_stable(tank):
     proc, probe = tank
     assert probe.set("stiffness", 3000.0).successful and probe.set("viscosity", 100.0).successful

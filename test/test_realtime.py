@@ -56,14 +56,16 @@ def test_slow_solver_falls_behind_without_catching_up():
 
 
 def test_requests_run_on_the_solver_thread_in_order():
-    loop = RealtimeLoop(Solver.from_scene("dam_break_2d"), 1 / 60)
+    solver = Solver.from_scene("dam_break_2d")
+    n0 = solver.n
+    loop = RealtimeLoop(solver, 1 / 60)
     loop.start()
     try:
         names = []
         loop.submit(lambda s: names.append(threading.current_thread().name))
         n = loop.submit(lambda s: s.add_droplet((0.8, 0.0, 0.5), 0.04)).wait(10)
         assert n > 0 and names == ["sph_ros-solver"]
-        assert wait_until(lambda: len(loop.latest.positions) == 400 + n)
+        assert wait_until(lambda: len(loop.latest.positions) == n0 + n)
         try:
             loop.submit(lambda s: s.add_droplet((9.0, 0.0, 0.5), 0.04)).wait(10)
             raise AssertionError("a droplet outside the tank must raise in the caller")

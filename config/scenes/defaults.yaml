@@ -21,3 +21,8 @@ time_step:
   cfl_factor: 0.4           # λ in Δt ≤ λ h/(c + |v|max)
   dt_min: 1.0e-6            # s: the adaptive step never goes below this
 max_particles: 200000       # hard cap; adding beyond it is refused with an error
+pressure_solver: wcsph      # wcsph: p = k(ρ − ρ₀) (model.md) | pcisph: Solenthaler & Pajarola 2009
+pcisph:
+  density_error_target: 0.01  # iterate until max(ρ*/ρ₀ − 1) is below this
+  min_iterations: 3
+  max_iterations: 50

@@ -6,10 +6,10 @@ extends: defaults
 description: water at rest, hydrostatic pressure
 dim: 3
 tank:
-  size: [0.5, 0.5, 0.4]     # m
+  size: [0.4833, 0.4833, 0.4]   # m: 18 lattice spacings (0.02685 m) wide, so the water fills it wall to wall
 fluid_blocks:
   - min: [0.0, 0.0, 0.0]
-    max: [0.5, 0.5, 0.2]    # m: depth H = 0.2
+    max: [0.4833, 0.4833, 0.188]  # m: 7 layers, depth H = 0.188
 fluid:
   stiffness: 200.0          # m²/s²
   viscosity: 20.0           # Pa·s

@@ -35,7 +35,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from ..realtime import RealtimeLoop
-from ..scene import load_scene
+from ..scene import PRESSURE_SOLVERS, load_scene
 from ..solver import FLUID_PARAMETERS, ParticleCapacityError, Solver
 from ..recording.bag import Qos
 from . import messages
@@ -178,6 +178,9 @@ class TankNode(Node):
                                                     0.0, 1000.0))
         d("droplet_radius", 0.04, _float_descriptor("radius of a droplet, m", 0.005, 1.0))
         text = ParameterType.PARAMETER_STRING
+        d("pressure_solver", scene.pressure_solver, ParameterDescriptor(
+            type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), model.md) or pcisph "
+                                   "(Solenthaler & Pajarola 2009); switchable while running"))
         d("mcap_path", "", ParameterDescriptor(
             type=text, read_only=True, description="the .mcap to record (rosbag2-compatible); empty = off"))
         d("mcap_compression", "zstd", ParameterDescriptor(
@@ -209,6 +212,12 @@ class TankNode(Node):
                     return SetParametersResult(successful=False, reason=str(exc))
             elif p.name == "qos" and v not in ("reliable", "best_effort"):
                 return SetParametersResult(successful=False, reason="qos must be reliable or best_effort")
+            elif p.name == "pressure_solver":
+                if v not in PRESSURE_SOLVERS:
+                    return SetParametersResult(successful=False,
+                                               reason=f"pressure_solver must be one of {PRESSURE_SOLVERS}")
+                if hasattr(self, "loop") and v != self.solver.pressure_solver:
+                    self.loop.submit(lambda s: s.set_pressure_solver(v))
             elif p.name == "mcap_compression" and v not in ("zstd", "lz4", "none"):
                 return SetParametersResult(successful=False, reason="mcap_compression must be zstd, lz4 or none")
             elif p.name == "rerun_colour_field" and v not in ("speed", "density", "pressure"):

@@ -24,6 +24,18 @@ from .neighbours import axis_window, particle_cell, row_range
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # never 'nnan'/'ninf': NaN must stay detectable
 
 
+@njit(inline="always", cache=True)
+def list_kernel_sum(position, i, neighbour_list, base, count, h2):
+    """Σ_j (h² − r²)³ over the neighbour list of i at ``position``: ρ_i / (m · poly6)."""
+    xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
+    total = 0.0
+    for c in range(count):
+        j = neighbour_list[base + c]
+        dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+        total += poly6(dx * dx + dy * dy + dz * dz, h2, 1.0)
+    return total
+
+
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, mass, c_poly6,
                      rest_density, stiffness, density, pressure, pressure_term, volume,
@@ -49,12 +61,7 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
                     dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
                     neighbour_list[base + min(count, stride - 1)] = j
                     count += (dx * dx + dy * dy + dz * dz) < h2
-        total = 0.0
-        for c in range(min(count, stride)):
-            j = neighbour_list[base + c]
-            dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
-            total += poly6(dx * dx + dy * dy + dz * dz, h2, 1.0)
-        rho = mass * c_poly6 * total
+        rho = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, min(count, stride), h2)
         density[i] = rho
         pressure[i] = stiffness * (rho - rest_density)
         pressure_term[i] = pressure[i] / (rho * rho)

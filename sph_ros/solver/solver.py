@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import forces, integration, neighbours
+from . import forces, integration, neighbours, pcisph
 from .kernels import kernel_constants
 from .parameters import FluidParameters
 
@@ -65,14 +65,18 @@ def lattice_spacing(fluid: FluidParameters, dim: int) -> float:
 
 
 def lattice_points(lo, hi, spacing, dim):
-    """Lattice points filling the box [lo, hi] (3-vectors, m), half a spacing from its faces."""
+    """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m),
+    centred in it: as many as fit, so the fluid starts at rest density, never compressed
+    (stretching the lattice to fill the box would start it up to 1/count compressed)."""
     axes = []
     for k in range(3):
         if dim == 2 and k == 1:
             axes.append(np.zeros(1))
             continue
-        count = max(1, int(round((hi[k] - lo[k]) / spacing)))
-        axes.append(lo[k] + (np.arange(count) + 0.5) * (hi[k] - lo[k]) / count)
+        extent = hi[k] - lo[k]
+        count = max(1, int(extent / spacing + 1e-9))
+        margin = 0.5 * (extent - count * spacing)
+        axes.append(lo[k] + margin + (np.arange(count) + 0.5) * spacing)
     grid = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in grid], 1)
 
@@ -104,6 +108,7 @@ class Solver:
     def reset(self):
         """Back to the scene's initial state, its parameters and no forcing."""
         self.fluid = self.scene.fluid
+        self.pressure_solver = self.scene.pressure_solver
         self.forcing = Forcing()
         self.spacing = lattice_spacing(self.fluid, self.dim)
         points = np.concatenate([lattice_points(b.min, b.max, self.spacing, self.dim)
@@ -124,7 +129,9 @@ class Solver:
         self.steps = 0
         self.retries = 0          # steps redone with a smaller Δt after a non-finite state
         self.dt_floor_hits = 0    # adaptive steps that wanted less than dt_min
-        self.pass_seconds = dict.fromkeys(("integrate", "sort", "density", "forces"), 0.0)
+        self.last_iterations = 0  # PCISPH corrections in the last step
+        self.last_compression = 0.0  # PCISPH: largest predicted ρ*/ρ₀ − 1 after the last step
+        self.pass_seconds = dict.fromkeys(("integrate", "sort", "density", "forces", "pressure_solve"), 0.0)
         self._evaluate(0.0)
 
     def _ensure_capacity(self, needed):
@@ -144,9 +151,10 @@ class Solver:
 
         old = self.__dict__
         for name in ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
-                     "_backup_velocity", "_backup_accel"):
+                     "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted"):
             setattr(self, name, grown(old.get(name), (cap, 3)))
-        for name in ("_density", "_pressure", "_pressure_term", "_volume"):
+        for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure",
+                     "_predicted_density", "_compression"):
             setattr(self, name, grown(old.get(name), cap))
         for name in ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order"):
             setattr(self, name, grown(old.get(name), cap, np.int64))
@@ -243,6 +251,14 @@ class Solver:
         self.fluid = self.checked_parameters(**changes)
         self._evaluate(0.0)
 
+    def set_pressure_solver(self, name):
+        """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps."""
+        from ..scene import PRESSURE_SOLVERS
+        if name not in PRESSURE_SOLVERS:
+            raise ValueError(f"pressure solver must be one of {PRESSURE_SOLVERS}, got {name!r}")
+        self.pressure_solver = name
+        self._evaluate(0.0)
+
     # ------------------------------------------------------------- forcing
     def set_body_acceleration(self, linear=(0.0, 0.0, 0.0), swirl=0.0):
         """Push the whole fluid: ``linear`` m/s² (3-vector, tank frame) and ``swirl``
@@ -304,8 +320,14 @@ class Solver:
 
     # -------------------------------------------------------------- stepping
     def _evaluate(self, dt_half):
-        """Sort by cell, then density, pressure and accelerations at the current positions;
-        ``dt_half`` (s) extrapolates the half-step velocities to this time for viscosity."""
+        """Sort by cell, then density and accelerations at the current positions; ``dt_half``
+        (s) extrapolates the half-step velocities to this time for viscosity. With PCISPH
+        the accelerations leave out pressure (it is solved for within each step)."""
+        self._sort_and_density()
+        self._accelerations(dt_half, with_pressure=self.pressure_solver == "wcsph", out=self._scratch3)
+        self._accel, self._scratch3 = self._scratch3, self._accel
+
+    def _sort_and_density(self):
         t0 = time.perf_counter()
         n, grid = self.n, self.grid
         neighbours.sort_by_cell(self._position, n, grid, self._cell, self._cell_start, self._order)
@@ -328,25 +350,40 @@ class Solver:
                 break
             self._stride = int(most * 1.25) + 1  # overflowed: grow the lists and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
-        t2 = time.perf_counter()
+        self.pass_seconds["sort"] += t1 - t0
+        self.pass_seconds["density"] += time.perf_counter() - t1
+
+    def _accelerations(self, dt_half, with_pressure, out, pressure_term=None, only_pressure=False):
+        """One force pass (``forces.accelerations``) into ``out``: all terms, or without pressure,
+        or (``only_pressure``) the pressure acceleration of ``pressure_term`` alone."""
+        t0 = time.perf_counter()
+        n, fl = self.n, self.fluid
+        kc = kernel_constants(self.dim, fl.support_radius)
         integration.kick(self._velocity, self._accel, n, dt_half, self._velocity_est)
-        forces.accelerations(self._position, self._velocity_est, self._pressure_term, self._volume,
+        if pressure_term is None:
+            pressure_term = self._pressure_term if with_pressure else self._no_pressure
+        forcing = np.zeros(13) if only_pressure else self._forcing_vector()
+        forces.accelerations(self._position, self._velocity_est, pressure_term, self._volume,
                              self._density, n, self._neighbour_list, self._stride,
                              self._neighbour_count, fl.support_radius, fl.particle_mass, kc.poly6,
-                             kc.spiky, kc.viscosity_laplacian, float(self.dim), fl.viscosity,
-                             fl.surface_tension, fl.surface_threshold, self.uses_viscosity,
-                             self.uses_surface_tension, self._forcing_vector(), self._scratch3)
-        self._accel, self._scratch3 = self._scratch3, self._accel
-        t3 = time.perf_counter()
-        self.pass_seconds["sort"] += t1 - t0
-        self.pass_seconds["density"] += t2 - t1
-        self.pass_seconds["forces"] += t3 - t2
+                             kc.spiky, kc.viscosity_laplacian, float(self.dim),
+                             0.0 if only_pressure else fl.viscosity,
+                             0.0 if only_pressure else fl.surface_tension, fl.surface_threshold,
+                             self.uses_viscosity and not only_pressure,
+                             self.uses_surface_tension and not only_pressure, forcing, out)
+        self.pass_seconds["forces"] += time.perf_counter() - t0
 
     def stable_time_step(self):
-        """Δt (s) the explicit limits allow now (model.md): CFL, viscous and force limits."""
-        vmax, amax, _ = integration.motion_extremes(self._velocity, self._accel, self.n)
+        """Δt (s) the explicit limits allow now (model.md): CFL, viscous and force limits.
+
+        With PCISPH there is no equation of state (no sound speed in the CFL limit) and the
+        force limit uses the non-pressure accelerations: the pressure is solved for."""
+        pcisph_mode = self.pressure_solver == "pcisph"
+        accel = self._accel_np if pcisph_mode else self._accel
+        vmax, amax, _ = integration.motion_extremes(self._velocity, accel, self.n)
         nu = self.fluid.viscosity / self.fluid.rest_density if self.uses_viscosity else 0.0
-        return integration.stable_time_step(self.fluid.support_radius, self.fluid.stiffness, nu,
+        stiffness = 0.0 if pcisph_mode else self.fluid.stiffness
+        return integration.stable_time_step(self.fluid.support_radius, stiffness, nu,
                                             vmax, amax, self.scene.time_step.cfl_factor)
 
     def _next_dt(self):
@@ -385,6 +422,15 @@ class Solver:
             f"k = {self.fluid.stiffness:g} m²/s², μ = {self.fluid.viscosity:g} Pa·s with these settings")
 
     def _try_step(self, dt):
+        if self.pressure_solver == "pcisph":
+            self._pcisph_step(dt)
+        else:
+            self._wcsph_step(dt)
+        _, _, bad = integration.motion_extremes(self._velocity, self._accel, self.n)
+        return bad == 0
+
+    def _wcsph_step(self, dt):
+        """Kick-drift-kick leap-frog with p = k(ρ − ρ₀) (model.md 4.3, 5.1–5.3)."""
         t0 = time.perf_counter()
         n = self.n
         integration.kick(self._velocity, self._accel, n, 0.5 * dt, self._velocity)
@@ -394,9 +440,50 @@ class Solver:
         self._evaluate(0.5 * dt)
         t1 = time.perf_counter()
         integration.kick(self._velocity, self._accel, n, 0.5 * dt, self._velocity)
-        _, _, bad = integration.motion_extremes(self._velocity, self._accel, n)
         self.pass_seconds["integrate"] += time.perf_counter() - t1
-        return bad == 0
+
+    def _pcisph_step(self, dt):
+        """One PCISPH step (Solenthaler & Pajarola 2009, algorithm 1; see ``pcisph``).
+
+        Lists and densities at x_t come from the previous step's end (or ``_evaluate``);
+        on exit ``_accel`` holds the total acceleration used, for the Δt limits."""
+        n, fl, pc = self.n, self.fluid, self.scene.pcisph
+        kc = kernel_constants(self.dim, fl.support_radius)
+        self._accelerations(0.0, False, self._accel_np)  # viscosity, surface tension, gravity, user
+        t0 = time.perf_counter()
+        delta = self._pcisph_delta() / (dt * dt)
+        self._pressure[:n] = 0.0
+        self._accel_pressure[:n] = 0.0
+        total = self._accel
+        for iteration in range(1, pc.max_iterations + 1):
+            np.add(self._accel_np[:n], self._accel_pressure[:n], out=total[:n])
+            pcisph.predict_positions(self._position, self._velocity, total, n, dt, self._centre,
+                                     self._half_extent, self._predicted)
+            pcisph.correct_pressure(self._predicted, n, self._neighbour_list, self._stride,
+                                    self._neighbour_count, fl.support_radius, fl.particle_mass,
+                                    kc.poly6, fl.rest_density, delta, self._pressure,
+                                    self._predicted_density, self._pressure_term, self._compression)
+            self._accelerations(0.0, True, self._accel_pressure, pressure_term=self._pressure_term,
+                                only_pressure=True)
+            self.last_compression = pcisph.max_compression(self._compression, n)
+            if iteration >= pc.min_iterations and self.last_compression < pc.density_error_target:
+                break
+        self.last_iterations = iteration
+        np.add(self._accel_np[:n], self._accel_pressure[:n], out=total[:n])
+        t1 = time.perf_counter()
+        self.pass_seconds["pressure_solve"] += t1 - t0
+        integration.kick(self._velocity, total, n, dt, self._velocity)  # semi-implicit Euler
+        integration.drift_and_collide(self._position, self._velocity, n, dt, self._centre,
+                                      self._half_extent, fl.restitution)
+        self.pass_seconds["integrate"] += time.perf_counter() - t1
+        self._sort_and_density()  # lists and densities at x_{t+Δt}: read now, used next step
+
+    def _pcisph_delta(self):
+        key = (self.fluid.rest_density, self.fluid.particle_mass, self.fluid.support_radius)
+        if getattr(self, "_delta_key", None) != key:
+            self._delta_key = key
+            self._delta_value = pcisph.delta_coefficient(self.fluid, self.dim, self.spacing)
+        return self._delta_value
 
     def advance(self, duration, deadline=None):
         """Advance by ``duration`` simulated seconds in as many steps as Δt needs (the last

@@ -1,0 +1,86 @@
+"""Error measures against independent references (analytic results, experiments).
+
+Plain numpy functions of particle data, shared by the tests and the report.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def surge_front(positions, neighbour_counts, min_neighbours=3):
+    """Distance of the surge front from the back wall (x = 0), m: the largest x of a
+    particle that still has ``min_neighbours`` neighbours (lone splashes do not count)."""
+    attached = neighbour_counts >= min_neighbours
+    return float(positions[attached, 0].max()) if attached.any() else float(positions[:, 0].max())
+
+
+def dimensionless_front(t, front, a, g):
+    """Martin & Moyce's variables: T = t √(2g/a), Z = front / a."""
+    return np.asarray(t) * math.sqrt(2.0 * g / a), np.asarray(front) / a
+
+
+def front_error(T_sim, Z_sim, T_exp, Z_exp):
+    """RMS of Z_sim − Z_exp at the experiment's times within the simulated range, and the
+    number of points compared."""
+    T_sim, Z_sim = np.asarray(T_sim), np.asarray(Z_sim)
+    inside = (np.asarray(T_exp) >= T_sim.min()) & (np.asarray(T_exp) <= T_sim.max())
+    if not inside.any():
+        return math.nan, 0
+    diff = np.interp(np.asarray(T_exp)[inside], T_sim, Z_sim) - np.asarray(Z_exp)[inside]
+    return float(np.sqrt(np.mean(diff ** 2))), int(inside.sum())
+
+
+def hydrostatic_profile(positions, pressures, tank_size, particle_mass, g, spacing):
+    """Pressure against the weight of the water above, per unit area, in the middle of the
+    tank (away from the side walls) and between two spacings above the floor and below the
+    surface, in bins one spacing high: returns (largest bin deviation, mean deviation), both divided by the bottom
+    pressure, and the bottom pressure (Pa). Exact hydrostatics: p(z) = g Σ_{above} m / A."""
+    size = np.asarray(tank_size)
+    middle = np.all(np.abs(positions[:, :2] - size[:2] / 2) < size[:2] / 4, axis=1)
+    area = float(np.prod(size[:2] / 2))
+    z, p = positions[middle, 2], pressures[middle]
+    rank_from_top = np.empty(len(z))
+    rank_from_top[np.argsort(-z)] = np.arange(len(z))
+    expected = g * particle_mass * (rank_from_top + 0.5) / area
+    bottom = float(expected.max())
+    edges = np.arange(2 * spacing, z.max() - 2 * spacing + 1e-12, spacing)
+    worst = 0.0
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (z >= lo) & (z < hi)
+        if sel.any():
+            worst = max(worst, abs(p[sel].mean() - expected[sel].mean()))
+    deep = (z > 2 * spacing) & (z < z.max() - 2 * spacing)
+    mean = abs(p[deep].mean() - expected[deep].mean()) if deep.any() else math.nan
+    return worst / bottom, mean / bottom, bottom
+
+
+def oscillation_period(t, x):
+    """Mean period of a signal from its upward crossings of its mean (linear interpolation)."""
+    t, x = np.asarray(t, float), np.asarray(x, float) - np.mean(x)
+    up = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
+    crossings = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])
+    return float(np.mean(np.diff(crossings))) if len(crossings) >= 2 else math.nan
+
+
+def standing_wave_period(length, depth, g):
+    """First sloshing mode of a rectangular tank (linear wave theory): 2π/√(g k tanh(k d)), k = π/L."""
+    k = math.pi / length
+    return 2.0 * math.pi / math.sqrt(g * k * math.tanh(k * depth))
+
+
+def pareto_front(costs, errors):
+    """Indices of the points no other point beats in both cost and error, by cost."""
+    points = sorted(range(len(costs)), key=lambda i: (costs[i], errors[i]))
+    front, best = [], math.inf
+    for i in points:
+        if errors[i] < best:
+            front.append(i)
+            best = errors[i]
+    return front
+
+
+def mechanical_energy(positions, velocities, mass, g):
+    """Σ ½ m v² + m g z, J (z up from the floor; 2D: per metre of depth)."""
+    return float(0.5 * mass * np.sum(velocities ** 2) + mass * g * np.sum(positions[:, 2]))

@@ -1,0 +1,74 @@
+"""PCISPH: predictive-corrective incompressible SPH (Solenthaler & Pajarola 2009).
+
+Instead of the equation of state p = k(ρ − ρ₀), each step iterates: predict
+positions with the current pressure accelerations, predict their densities,
+raise each particle's pressure by δ times its predicted compression, and
+recompute the pressure accelerations, until the largest predicted compression
+is below a target. The pressure force is model.md's symmetric form (4.19),
+evaluated by the same loop as WCSPH's (``forces.accelerations``), over the
+same neighbour lists; the step ends with a semi-implicit Euler update, as in
+the paper. Following common implementations (e.g. SPlisHSPlasH), pressures
+are clamped at zero: PCISPH here does not pull on the free surface.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .forces import FASTMATH, list_kernel_sum
+from .kernels import kernel_constants, poly6_gradient_factor, spiky_gradient_factor
+
+
+def delta_coefficient(fluid, dim, spacing):
+    """δ·Δt² (Pa·s²·m³/kg): the pressure per unit predicted density error times Δt².
+
+    δ = ρ₀² / (2 Δt² m² (Σ∇W·Σ∇W_s + Σ ∇W·∇W_s)) over a particle with a full
+    neighbourhood (a lattice at ``spacing``); ∇W is the density kernel's (Poly6)
+    and ∇W_s the pressure kernel's (Spiky) gradient (the paper's eq. 8 with our
+    two kernels)."""
+    h = fluid.support_radius
+    kc = kernel_constants(dim, h)
+    reach = int(h / spacing) + 1
+    axes = [np.arange(-reach, reach + 1)] * dim
+    offsets = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim) * spacing
+    r = np.zeros((len(offsets), 3))
+    r[:, [0, 2] if dim == 2 else [0, 1, 2]] = offsets
+    d = np.linalg.norm(r, axis=1)
+    keep = (d > 0) & (d < h)
+    g6 = np.array([poly6_gradient_factor(x * x, h * h, kc.poly6) for x in d[keep]])[:, None] * r[keep]
+    gs = np.array([spiky_gradient_factor(x, h, kc.spiky) for x in d[keep]])[:, None] * r[keep]
+    denominator = g6.sum(0) @ gs.sum(0) + np.sum(g6 * gs)
+    return fluid.rest_density ** 2 / (2.0 * fluid.particle_mass ** 2 * denominator)
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def predict_positions(position, velocity, accel, n, dt, centre, half_extent, out):
+    """x* = x + Δt (v + Δt a), clamped into the tank."""
+    for i in prange(n):
+        for k in range(3):
+            x = position[i, k] + dt * (velocity[i, k] + dt * accel[i, k])
+            out[i, k] = min(centre[k] + half_extent[k], max(centre[k] - half_extent[k], x))
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def correct_pressure(predicted, n, neighbour_list, stride, neighbour_count, h, mass, c_poly6,
+                     rest_density, delta, pressure, density, pressure_term, compression):
+    """ρ*_i at the predicted positions; p_i ← max(0, p_i + δ (ρ*_i − ρ₀)); stores p/ρ*² for the
+    pressure force and the predicted compression ρ*/ρ₀ − 1."""
+    h2 = h * h
+    for i in prange(n):
+        rho = mass * c_poly6 * list_kernel_sum(predicted, i, neighbour_list, i * stride,
+                                               neighbour_count[i], h2)
+        error = rho - rest_density
+        p = max(0.0, pressure[i] + delta * error)
+        pressure[i] = p
+        density[i] = rho
+        pressure_term[i] = p / (rho * rho)
+        compression[i] = error / rest_density
+
+
+def max_compression(compression, n):
+    value = float(compression[:n].max()) if n else 0.0
+    return value if math.isfinite(value) else math.inf

@@ -1,0 +1,70 @@
+"""The error measures on synthetic data with known answers."""
+import math
+
+import numpy as np
+import pytest
+
+from sph_ros import metrics
+
+
+def test_surge_front_ignores_lone_splashes():
+    pos = np.array([[0.1, 0, 0], [0.5, 0, 0], [0.9, 0, 0]])
+    assert metrics.surge_front(pos, np.array([5, 5, 0])) == 0.5
+    assert metrics.surge_front(pos, np.array([0, 0, 0])) == 0.9  # nothing attached: plain max
+
+
+def test_front_error_is_zero_on_the_data_and_known_offset():
+    T = np.linspace(0, 4, 50)
+    assert metrics.front_error(T, 1 + T, [1.0, 2.0, 3.0], [2.0, 3.0, 4.0]) == (0.0, 3)
+    rms, n = metrics.front_error(T, 1.5 + T, [1.0, 2.0, 9.0], [2.0, 3.0, 10.0])
+    assert rms == pytest.approx(0.5) and n == 2  # T = 9 lies outside the simulated range
+
+
+def test_dimensionless_front():
+    T, Z = metrics.dimensionless_front([0.5], [0.4], a=0.2, g=9.82)
+    assert T[0] == pytest.approx(0.5 * math.sqrt(2 * 9.82 / 0.2)) and Z[0] == pytest.approx(2.0)
+
+
+def test_oscillation_period_of_a_sine():
+    t = np.linspace(0, 10, 4001)
+    assert metrics.oscillation_period(t, 3 + np.sin(2 * np.pi * t / 1.3)) == pytest.approx(1.3, rel=1e-4)
+    assert math.isnan(metrics.oscillation_period(t[:10], t[:10]))
+
+
+def test_standing_wave_period_limits():
+    g = 9.82
+    # deep water: T = √(2π L' / g) with wavelength 2L; shallow: T = 2L/√(g d)
+    assert metrics.standing_wave_period(1.0, 50.0, g) == pytest.approx(math.sqrt(2 * math.pi * 2.0 / g), rel=1e-6)
+    assert metrics.standing_wave_period(100.0, 0.1, g) == pytest.approx(200 / math.sqrt(g * 0.1), rel=1e-3)
+
+
+def test_pareto_front():
+    costs, errors = [1, 2, 3, 4, 5], [5, 3, 4, 1, 2]
+    assert metrics.pareto_front(costs, errors) == [0, 1, 3]
+
+
+def test_hydrostatic_profile_of_an_exact_column():
+    # a lattice column whose pressures are exactly the weight above: zero error
+    spacing, m, g = 0.02, 0.008, 9.82
+    xs = np.arange(0.01, 0.4, spacing)
+    zs = np.arange(0.01, 0.3, spacing)
+    X, Y, Z = np.meshgrid(xs, xs, zs, indexing="ij")
+    pos = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)
+    size = (0.4, 0.4, 0.5)
+    middle = np.all(np.abs(pos[:, :2] - 0.2) < 0.1, axis=1)
+    area = 0.2 * 0.2
+    p = np.zeros(len(pos))
+    z = pos[middle, 2]
+    rank = np.empty(len(z))
+    rank[np.argsort(-z)] = np.arange(len(z))
+    p[middle] = g * m * (rank + 0.5) / area
+    worst, mean, bottom = metrics.hydrostatic_profile(pos, p, size, m, g, spacing)
+    assert worst == pytest.approx(0, abs=1e-12) and mean == pytest.approx(0, abs=1e-12)
+    worst, mean, _ = metrics.hydrostatic_profile(pos, p * 1.1, size, m, g, spacing)
+    assert 0.02 < mean < 0.1 and worst >= mean
+
+
+def test_mechanical_energy():
+    pos = np.array([[0, 0, 1.0], [0, 0, 2.0]])
+    vel = np.array([[1.0, 0, 0], [0, 0, 0]])
+    assert metrics.mechanical_energy(pos, vel, 2.0, 9.82) == pytest.approx(1.0 + 2 * 9.82 * 3)

@@ -1,0 +1,76 @@
+"""PCISPH (Solenthaler & Pajarola 2009) beside the model's WCSPH."""
+import numba
+import numpy as np
+import pytest
+
+from sph_ros.solver import Solver
+from sph_ros.solver.pcisph import delta_coefficient
+from test_solver import inside_tank, state_by_id
+
+PCISPH = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
+
+
+@pytest.fixture(scope="module")
+def settled():
+    s = Solver.from_scene("hydrostatic_3d", PCISPH)
+    s.advance(3.0)
+    return s
+
+
+def test_hydrostatic_compression_below_target(settled):
+    """The largest compression max(ρ/ρ₀ − 1) stays under the 1 % target (+10 % margin, as the
+    target is met on predicted, not final, positions); WCSPH's k = 3 compresses ~100×
+    more. Surface particles stay below ρ₀ (no negative pressure)."""
+    s = settled
+    compression = s.densities / s.fluid.rest_density - 1.0
+    target = s.scene.pcisph.density_error_target
+    assert compression.max() < 1.1 * target
+    assert s.last_compression < target and s.last_iterations <= s.scene.pcisph.max_iterations
+    assert np.isfinite(s.positions).all() and inside_tank(s)
+
+
+def test_pcisph_keeps_what_the_model_compresses(settled):
+    """The trade-off the thesis describes: with its k = 3, WCSPH compresses the same tank
+    by tens of per cent; PCISPH holds it to the target."""
+    soft = Solver.from_scene("hydrostatic_3d", {"fluid": {"stiffness": 3.0}})
+    soft.advance(1.0)
+    assert (soft.densities / soft.fluid.rest_density - 1).max() > 10 * settled.scene.pcisph.density_error_target
+
+
+def test_pressure_conserves_momentum():
+    """The corrected pressure accelerations are pairwise antisymmetric: Σ m a_p = 0."""
+    s = Solver.from_scene("dam_break_2d", PCISPH)
+    s.advance(0.2)  # the column is falling: pressure holds it up
+    a = s._accel_pressure[:s.n]
+    assert s.last_iterations >= 3 and np.abs(a).max() > 1.0  # pressure did act
+    assert np.abs(a.sum(0)).max() < 1e-12 * np.abs(a).sum()
+
+
+def test_parallel_equals_serial():
+    threads = numba.get_num_threads()
+    out = []
+    for t in (1, threads):
+        numba.set_num_threads(t)
+        s = Solver.from_scene("dam_break_3d", PCISPH)
+        s.advance(0.1)
+        out.append(state_by_id(s))
+    numba.set_num_threads(threads)
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+
+
+def test_delta_scales_as_rest_density_over_mass_squared():
+    s = Solver.from_scene("hydrostatic_3d", PCISPH)
+    d = delta_coefficient(s.fluid, 3, s.spacing)
+    heavy = s.fluid.__class__(**{**s.fluid.__dict__, "rest_density": 2 * s.fluid.rest_density})
+    assert d > 0 and delta_coefficient(heavy, 3, s.spacing) == pytest.approx(4 * d)
+
+
+def test_switching_solvers_live():
+    s = Solver.from_scene("dam_break_3d")
+    s.advance(0.01)
+    s.set_pressure_solver("pcisph")
+    s.advance(0.02)
+    assert s.last_iterations >= 3 and np.isfinite(s.positions).all()
+    with pytest.raises(ValueError, match="pressure solver"):
+        s.set_pressure_solver("sph")
