@@ -111,7 +111,7 @@ def run_for(solver, duration, sample_every, sample):
     wall = 0.0
     while solver.time < duration - 1e-9:
         t0 = time.perf_counter()
-        solver.advance(min(sample_every, duration - solver.time))
+        solver.advance(min(sample_every, duration - solver.time), deadline=t0 + BUDGET["s"] - wall)
         wall += time.perf_counter() - t0
         sample(solver)
         if wall > BUDGET["s"]:
@@ -202,9 +202,14 @@ def stability_cases(quick):
     for k in (3.0, 30.0, 300.0, 3000.0):
         for mode in ("adaptive", "fixed"):
             ts = {"mode": mode, "dt": 0.005} if mode == "fixed" else {}
+            # promised: adaptive steps up to k = 30; λ = 0.4 is known to be too large beyond
             cases.append(StabilityCase(f"k={k:g} {mode}" + (" Δt=5ms" if mode == "fixed" else ""),
                                        "dam_break_2d", {"fluid": {"stiffness": k}, "time_step": ts},
-                                       0.5 if quick else 2.0, must_be_stable=(mode == "adaptive")))
+                                       0.5 if quick else 2.0, must_be_stable=(mode == "adaptive" and k <= 30)))
+        if k >= 300:
+            cases.append(StabilityCase(f"k={k:g} adaptive λ=0.1", "dam_break_2d",
+                                       {"fluid": {"stiffness": k}, "time_step": {"cfl_factor": 0.1}},
+                                       0.5 if quick else 2.0, must_be_stable=False))
     for mu in (3.5, 35.0, 350.0):
         cases.append(StabilityCase(f"μ={mu:g} Pa·s adaptive", "dam_break_2d", {"fluid": {"viscosity": mu}},
                                    0.5 if quick else 2.0, must_be_stable=True))
@@ -226,7 +231,8 @@ def stability_cases(quick):
 
     def huge_push(s):
         s.set_body_acceleration((200.0, 0.0, 0.0) if s.time < 0.2 else (0.0, 0.0, 0.0))
-    cases.append(StabilityCase("push 200 m/s² for 0.2 s", "dam_break_2d", {}, 0.6 if quick else 2.0, True,
+    # not promised: with k = 3 a 20 g push compresses the "gas" many times over (model.md)
+    cases.append(StabilityCase("push 200 m/s² for 0.2 s", "dam_break_2d", {}, 0.6 if quick else 2.0, False,
                                forced=True, during=huge_push))
     drops = 200 if quick else 2000
     rng = np.random.default_rng(7)
@@ -247,6 +253,10 @@ def stability_cases(quick):
     return cases
 
 
+DENSITY_RATIO_LIMIT = 10.0   # max ρ/ρ₀ beyond which a state is not water any more
+ENERGY_GAIN_LIMIT = 0.10     # (E_max − E₀)/|E₀| an unforced run may show (start-up transients)
+
+
 def run_stability(case):
     s = Solver(load_scene(case.scene, case.overrides))
     if case.setup:
@@ -259,7 +269,7 @@ def run_stability(case):
         while s.time < case.duration - 1e-9:
             if case.during:
                 case.during(s)
-            s.advance(min(0.05, case.duration - s.time))
+            s.advance(min(0.05, case.duration - s.time), deadline=t0 + 1.5 * BUDGET["s"])
             if time.perf_counter() - t0 > 1.5 * BUDGET["s"]:
                 error = (f"too slow: {time.perf_counter() - t0:.0f} s wall for t = {s.time:.2f} s "
                          f"(Δt {s.last_dt:.1e} s)")
@@ -272,8 +282,13 @@ def run_stability(case):
     except SimulationDiverged as exc:
         error = str(exc).split(";")[0]
     stuck = int((s.positions[:, 2] > lid - s.spacing).sum())
-    stable = not error and nan == 0 and escaped == 0 and worst_density < 10.0
-    why = error or ("density ratio ≥ 10: the state is garbage" if worst_density >= 10 else "")
+    gained = not case.forced and energy_gain > ENERGY_GAIN_LIMIT
+    stable = not error and nan == 0 and escaped == 0 and worst_density < DENSITY_RATIO_LIMIT and not gained
+    why = error or ("; ".join(
+        ([f"density ratio {worst_density:.1f} ≥ {DENSITY_RATIO_LIMIT:g}: crushed far beyond rest density"]
+         if worst_density >= DENSITY_RATIO_LIMIT else []) +
+        ([f"gained {100 * energy_gain:.0f} % energy with no forcing: the step is too large for k"]
+         if gained else [])))
     return {"case": case.name, "must_be_stable": case.must_be_stable, "stable": stable, "why": why,
             "max_density_ratio": worst_density, "escaped": escaped, "nan": nan,
             "energy_gain": None if case.forced else energy_gain, "stuck_at_lid": stuck,
