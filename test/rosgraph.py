@@ -7,15 +7,15 @@ import tempfile
 import time
 from pathlib import Path
 
-import rclpy
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def isolate_domain(offset):
-    """A ROS_DOMAIN_ID of this test module's own, DDS on localhost only (before rclpy.init)."""
+def isolate_domain():
+    """A ROS_DOMAIN_ID of this test session's own (from its process id), DDS on localhost only;
+    call before rclpy.init. Nodes started by ``start`` inherit it."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = str(10 + (os.getpid() * 7 + offset) % 200)
+    os.environ["ROS_DOMAIN_ID"] = str(10 + os.getpid() % 200)
 
 
 def executable(name):
@@ -54,19 +54,13 @@ def stop(proc, sig=signal.SIGINT, timeout=20):
 
 def spin_until(node, condition, timeout):
     """Spin ``node`` until ``condition()`` holds; False after ``timeout`` seconds."""
+    import rclpy
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.02)
         if condition():
             return True
     return False
-
-
-def spin_for(node, seconds):
-    """Spin for a stretch of wall time (for measuring rates, not for waiting on events)."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.02)
 
 
 def call(node, client, request, timeout=15):

@@ -4,11 +4,10 @@ import signal
 import numpy as np
 import pytest
 
-from rosgraph import call, isolate_domain, output, spin_until, start, stop, ROOT
+from rosgraph import call, output, spin_until, start, stop, ROOT
 
-isolate_domain(1)
 
-import rclpy  # noqa: E402  (after the domain is chosen)
+import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Point, Twist  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
@@ -63,13 +62,6 @@ class Probe:
 
     def pause(self, on):
         assert call(self.node, self.pause_client, SetBool.Request(data=on)).success
-
-
-@pytest.fixture(scope="module")
-def ros():
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 @pytest.fixture(scope="module")

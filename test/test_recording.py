@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from rosgraph import ROOT, executable, isolate_domain, output, spin_until, start, stop
+from rosgraph import ROOT, executable, output, spin_until, start, stop
 
-isolate_domain(2)
 
 import rclpy  # noqa: E402
 from geometry_msgs.msg import Point, Twist  # noqa: E402
@@ -161,13 +160,6 @@ class Probe:
         self.push = self.node.create_publisher(Twist, "/tank/push", 10)
         self.droplet = self.node.create_publisher(Point, "/tank/droplet", 10)
         self.params = self.node.create_client(SetParameters, "/tank/set_parameters")
-
-
-@pytest.fixture(scope="module")
-def ros():
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 @pytest.fixture(scope="module")
