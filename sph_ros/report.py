@@ -36,7 +36,10 @@ G = 9.82
 
 
 def martin_moyce():
-    data = np.loadtxt(DATA, delimiter=",", comments="#", skiprows=8)
+    """(T, Z) of Martin & Moyce's n² = 2 column (see the CSV's header for the source)."""
+    rows = [line.split(",") for line in DATA.read_text().splitlines()
+            if line and not line.startswith("#") and not line.startswith("T,")]
+    data = np.array(rows, float)
     return data[:, 0], data[:, 1]
 
 
