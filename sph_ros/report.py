@@ -205,7 +205,7 @@ def stability_cases(quick):
     for k in (3.0, 30.0, 300.0, 3000.0):
         for mode in ("adaptive", "fixed"):
             ts = {"mode": mode, "dt": 0.005} if mode == "fixed" else {}
-            # promised: adaptive steps up to k = 30; λ = 0.4 is known to be too large beyond
+            # promised: adaptive steps up to k = 30; stiffer runs gain energy, λ = 0.1 included
             cases.append(StabilityCase(f"k={k:g} {mode}" + (" Δt=5ms" if mode == "fixed" else ""),
                                        "dam_break_2d", {"fluid": {"stiffness": k}, "time_step": ts},
                                        0.5 if quick else 2.0, must_be_stable=(mode == "adaptive" and k <= 30)))
@@ -290,7 +290,7 @@ def run_stability(case):
     why = error or ("; ".join(
         ([f"density ratio {worst_density:.1f} ≥ {DENSITY_RATIO_LIMIT:g}: crushed far beyond rest density"]
          if worst_density >= DENSITY_RATIO_LIMIT else []) +
-        ([f"gained {100 * energy_gain:.0f} % energy with no forcing: the step is too large for k"]
+        ([f"gained {100 * energy_gain:.0f} % energy with no forcing"]
          if gained else [])))
     return {"case": case.name, "must_be_stable": case.must_be_stable, "stable": stable, "why": why,
             "max_density_ratio": worst_density, "escaped": escaped, "nan": nan,
