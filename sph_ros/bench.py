@@ -44,16 +44,10 @@ def scene_with_particles(scene_name, particles):
 def force_pass_costs(solver, repeats=5):
     """Seconds of one force pass with all terms, without surface tension, without viscosity
     and without both, on the solver's current state (the pass is re-run, state unchanged)."""
-    fl, kc, n = solver.fluid, kernel_constants(solver.dim, solver.fluid.support_radius), solver.n
     out = np.empty_like(solver._accel)
 
     def run(visc, st):
-        forces.accelerations(solver._position, solver._velocity, solver._pressure_term,
-                             solver._volume, solver._density, n, solver._neighbour_list,
-                             solver._stride, solver._neighbour_count, fl.support_radius,
-                             fl.particle_mass, kc.poly6, kc.spiky, kc.viscosity_laplacian,
-                             float(solver.dim), fl.viscosity, fl.surface_tension,
-                             fl.surface_threshold, visc, st, solver._forcing_vector(), out)
+        solver._accelerations(0.0, out, solver._pressure_term, viscosity=visc, surface_tension=st)
     costs = {}
     for label, visc, st in (("all_terms", True, True), ("no_surface_tension", True, False),
                             ("no_viscosity", False, True), ("pressure_only", False, False)):

@@ -242,6 +242,6 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),
                  surface_tension_enabled=terms.get("surface_tension", True),
-                 time_step=TimeStepSettings(ts.mode, float(ts.dt), float(ts.cfl_factor), float(ts.dt_min)),
+                 time_step=replace(ts, dt=float(ts.dt), cfl_factor=float(ts.cfl_factor), dt_min=float(ts.dt_min)),
                  max_particles=max_particles, pressure_solver=solver_name,
-                 pcisph=PcisphSettings(float(pc.density_error_target), pc.min_iterations, pc.max_iterations))
+                 pcisph=replace(pc, density_error_target=float(pc.density_error_target)))

@@ -42,7 +42,10 @@ from . import messages
 from .recorder import Recorder
 
 LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
-WARN_PERIOD_S = 2.0  # rate limit of the warnings about refused commands
+WARN_PERIOD_S = 2.0
+# string parameters and the values they accept
+CHOICES = {"qos": ("reliable", "best_effort"), "pressure_solver": PRESSURE_SOLVERS,
+           "mcap_compression": ("zstd", "lz4", "none"), "rerun_colour_field": ("speed", "density", "pressure")}  # rate limit of the warnings about refused commands
 
 
 def _float_descriptor(description, low, high, read_only=False):
@@ -210,19 +213,11 @@ class TankNode(Node):
                     changes[p.name] = FLUID_PARAMETERS[p.name].check(v)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-            elif p.name == "qos" and v not in ("reliable", "best_effort"):
-                return SetParametersResult(successful=False, reason="qos must be reliable or best_effort")
-            elif p.name == "pressure_solver":
-                if v not in PRESSURE_SOLVERS:
-                    return SetParametersResult(successful=False,
-                                               reason=f"pressure_solver must be one of {PRESSURE_SOLVERS}")
-                if hasattr(self, "loop") and v != self.solver.pressure_solver:
-                    self.loop.submit(lambda s: s.set_pressure_solver(v))
-            elif p.name == "mcap_compression" and v not in ("zstd", "lz4", "none"):
-                return SetParametersResult(successful=False, reason="mcap_compression must be zstd, lz4 or none")
-            elif p.name == "rerun_colour_field" and v not in ("speed", "density", "pressure"):
+            elif p.name in CHOICES and v not in CHOICES[p.name]:
                 return SetParametersResult(successful=False,
-                                           reason="rerun_colour_field must be speed, density or pressure")
+                                           reason=f"{p.name} must be one of {', '.join(CHOICES[p.name])}")
+            elif p.name == "pressure_solver" and hasattr(self, "loop") and v != self.solver.pressure_solver:
+                self.loop.submit(lambda s: s.set_pressure_solver(v))
             elif p.name == "point_fields":
                 try:
                     messages.check_point_fields([f for f in v if f])

@@ -28,13 +28,10 @@ def delta_coefficient(fluid, dim, spacing):
     neighbourhood (a lattice at ``spacing``); ∇W is the density kernel's (Poly6)
     and ∇W_s the pressure kernel's (Spiky) gradient (the paper's eq. 8 with our
     two kernels)."""
+    from .solver import lattice_offsets  # solver.py imports this module
     h = fluid.support_radius
     kc = kernel_constants(dim, h)
-    reach = int(h / spacing) + 1
-    axes = [np.arange(-reach, reach + 1)] * dim
-    offsets = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim) * spacing
-    r = np.zeros((len(offsets), 3))
-    r[:, [0, 2] if dim == 2 else [0, 1, 2]] = offsets
+    r = lattice_offsets(dim, int(h / spacing) + 1) * spacing
     d = np.linalg.norm(r, axis=1)
     keep = (d > 0) & (d < h)
     g6 = np.array([poly6_gradient_factor(x * x, h * h, kc.poly6) for x in d[keep]])[:, None] * r[keep]

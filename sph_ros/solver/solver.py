@@ -49,9 +49,7 @@ def lattice_spacing(fluid: FluidParameters, dim: int) -> float:
     initial block at rest rather than contracting."""
     h = fluid.support_radius
     c = kernel_constants(dim, h).poly6
-    r = np.arange(-int(h / fluid.rest_spacing(dim)) - 3, int(h / fluid.rest_spacing(dim)) + 4)
-    offsets = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), -1).reshape(-1, dim).astype(float)
-    d2 = (offsets ** 2).sum(1)
+    d2 = (lattice_offsets(dim, int(h / fluid.rest_spacing(dim)) + 3) ** 2).sum(1)
 
     def density(s):
         q = np.clip(h * h - d2 * s * s, 0.0, None)
@@ -62,6 +60,16 @@ def lattice_spacing(fluid: FluidParameters, dim: int) -> float:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if density(mid) > fluid.rest_density else (lo, mid)
     return 0.5 * (lo + hi)
+
+
+def lattice_offsets(dim, reach):
+    """(m, 3) offsets, in lattice spacings, of a square (2D: x–z) or cubic lattice within
+    ``reach`` spacings along each axis."""
+    r = np.arange(-reach, reach + 1)
+    grid = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), -1).reshape(-1, dim).astype(float)
+    out = np.zeros((len(grid), 3))
+    out[:, [0, 2] if dim == 2 else [0, 1, 2]] = grid
+    return out
 
 
 def lattice_points(lo, hi, spacing, dim):
@@ -111,6 +119,8 @@ class Solver:
         self.pressure_solver = self.scene.pressure_solver
         self.forcing = Forcing()
         self.spacing = lattice_spacing(self.fluid, self.dim)
+        # δ·Δt² of PCISPH: fixed by ρ₀, m and h, which never change while running
+        self._pcisph_delta = pcisph.delta_coefficient(self.fluid, self.dim, self.spacing)
         points = np.concatenate([lattice_points(b.min, b.max, self.spacing, self.dim)
                                  for b in self.scene.blocks])
         if len(points) > self.scene.max_particles:
@@ -324,7 +334,8 @@ class Solver:
         (s) extrapolates the half-step velocities to this time for viscosity. With PCISPH
         the accelerations leave out pressure (it is solved for within each step)."""
         self._sort_and_density()
-        self._accelerations(dt_half, with_pressure=self.pressure_solver == "wcsph", out=self._scratch3)
+        pressure_term = self._pressure_term if self.pressure_solver == "wcsph" else self._no_pressure
+        self._accelerations(dt_half, self._scratch3, pressure_term)
         self._accel, self._scratch3 = self._scratch3, self._accel
 
     def _sort_and_density(self):
@@ -353,24 +364,26 @@ class Solver:
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
 
-    def _accelerations(self, dt_half, with_pressure, out, pressure_term=None, only_pressure=False):
-        """One force pass (``forces.accelerations``) into ``out``: all terms, or without pressure,
-        or (``only_pressure``) the pressure acceleration of ``pressure_term`` alone."""
+    def _accelerations(self, dt_half, out, pressure_term, viscosity=None, surface_tension=None,
+                       forcing=True):
+        """One force pass (``forces.accelerations``) into ``out`` with the pressure of
+        ``pressure_term`` (p/ρ², zeros for none); ``viscosity`` / ``surface_tension`` override
+        whether those terms run (default: the scene's ``uses_*``), ``forcing`` whether gravity
+        and the user's forces act."""
         t0 = time.perf_counter()
         n, fl = self.n, self.fluid
         kc = kernel_constants(self.dim, fl.support_radius)
+        use_viscosity = self.uses_viscosity if viscosity is None else viscosity
+        use_surface_tension = self.uses_surface_tension if surface_tension is None else surface_tension
         integration.kick(self._velocity, self._accel, n, dt_half, self._velocity_est)
-        if pressure_term is None:
-            pressure_term = self._pressure_term if with_pressure else self._no_pressure
-        forcing = np.zeros(13) if only_pressure else self._forcing_vector()
         forces.accelerations(self._position, self._velocity_est, pressure_term, self._volume,
                              self._density, n, self._neighbour_list, self._stride,
                              self._neighbour_count, fl.support_radius, fl.particle_mass, kc.poly6,
                              kc.spiky, kc.viscosity_laplacian, float(self.dim),
-                             0.0 if only_pressure else fl.viscosity,
-                             0.0 if only_pressure else fl.surface_tension, fl.surface_threshold,
-                             self.uses_viscosity and not only_pressure,
-                             self.uses_surface_tension and not only_pressure, forcing, out)
+                             fl.viscosity if use_viscosity else 0.0,
+                             fl.surface_tension if use_surface_tension else 0.0, fl.surface_threshold,
+                             use_viscosity, use_surface_tension,
+                             self._forcing_vector() if forcing else np.zeros(13), out)
         self.pass_seconds["forces"] += time.perf_counter() - t0
 
     def stable_time_step(self):
@@ -449,9 +462,9 @@ class Solver:
         on exit ``_accel`` holds the total acceleration used, for the Δt limits."""
         n, fl, pc = self.n, self.fluid, self.scene.pcisph
         kc = kernel_constants(self.dim, fl.support_radius)
-        self._accelerations(0.0, False, self._accel_np)  # viscosity, surface tension, gravity, user
+        self._accelerations(0.0, self._accel_np, self._no_pressure)  # viscosity, σ, gravity, user
         t0 = time.perf_counter()
-        delta = self._pcisph_delta() / (dt * dt)
+        delta = self._pcisph_delta / (dt * dt)
         self._pressure[:n] = 0.0
         self._accel_pressure[:n] = 0.0
         total = self._accel
@@ -463,8 +476,8 @@ class Solver:
                                     self._neighbour_count, fl.support_radius, fl.particle_mass,
                                     kc.poly6, fl.rest_density, delta, self._pressure,
                                     self._predicted_density, self._pressure_term, self._compression)
-            self._accelerations(0.0, True, self._accel_pressure, pressure_term=self._pressure_term,
-                                only_pressure=True)
+            self._accelerations(0.0, self._accel_pressure, self._pressure_term, viscosity=False,
+                                surface_tension=False, forcing=False)
             self.last_compression = pcisph.max_compression(self._compression, n)
             if iteration >= pc.min_iterations and self.last_compression < pc.density_error_target:
                 break
@@ -477,13 +490,6 @@ class Solver:
                                       self._half_extent, fl.restitution)
         self.pass_seconds["integrate"] += time.perf_counter() - t1
         self._sort_and_density()  # lists and densities at x_{t+Δt}: read now, used next step
-
-    def _pcisph_delta(self):
-        key = (self.fluid.rest_density, self.fluid.particle_mass, self.fluid.support_radius)
-        if getattr(self, "_delta_key", None) != key:
-            self._delta_key = key
-            self._delta_value = pcisph.delta_coefficient(self.fluid, self.dim, self.spacing)
-        return self._delta_value
 
     def advance(self, duration, deadline=None):
         """Advance by ``duration`` simulated seconds in as many steps as Δt needs (the last
