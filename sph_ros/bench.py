@@ -68,8 +68,8 @@ def all_pairs_ratio(scene_name, particles=2000, repeats=3):
 
     def all_pairs():
         forces.all_pairs_density_pressure(pos, n, fl.support_radius, fl.particle_mass, kc.poly6,
-                                          fl.rest_density, fl.stiffness, density, pressure,
-                                          pressure_term, volume)
+                                          fl.rest_density, fl.stiffness, solver.pressure_floor,
+                                          density, pressure, pressure_term, volume)
         forces.all_pairs_accelerations(pos, vel, pressure_term, volume, density, n,
                                        fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
                                        kc.viscosity_laplacian, float(solver.dim), fl.viscosity,

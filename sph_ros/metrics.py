@@ -84,3 +84,15 @@ def pareto_front(costs, errors):
 def mechanical_energy(positions, velocities, mass, g):
     """Σ ½ m v² + m g z, J (z up from the floor; 2D: per metre of depth)."""
     return float(0.5 * mass * np.sum(velocities ** 2) + mass * g * np.sum(positions[:, 2]))
+
+
+def internal_energy(densities, rest_density, stiffness, mass, negative_pressure=True):
+    """Elastic energy of the equation of state p = k(ρ − ρ₀), J: Σ m u(ρ) with
+    u = ∫_{ρ₀}^{ρ} p/ρ'² dρ' = k (ln(ρ/ρ₀) + ρ₀/ρ − 1), since du = (p/ρ²) dρ for a
+    barotropic fluid. With ``negative_pressure`` false (p clamped at 0) only ρ > ρ₀ stores
+    energy. Kinetic + potential + this is what an energy-conserving scheme keeps."""
+    rho = np.asarray(densities, float)
+    u = stiffness * (np.log(rho / rest_density) + rest_density / rho - 1.0)
+    if not negative_pressure:
+        u = np.where(rho > rest_density, u, 0.0)
+    return float(mass * u.sum())

@@ -47,6 +47,7 @@ class PcisphSettings:
 
 
 PRESSURE_SOLVERS = ("wcsph", "pcisph")
+DENSITY_METHODS = ("summation", "continuity")
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,14 @@ class Scene:
     max_particles: int = 200_000
     pressure_solver: str = "wcsph"       # wcsph (model.md) or pcisph
     pcisph: PcisphSettings = field(default_factory=PcisphSettings)
+    # "summation": ρ = Σ m W_poly6 (model.md 4.17); "continuity": WCSPH evolves
+    # dρ/dt = Σ m (v_i − v_j)·∇W_spiky, the force's own gradient, so that the pressure force
+    # conserves energy (with summation it does not: the Poly6 sum and the Spiky gradient
+    # do not match, and stiff fluids gain energy)
+    density: str = "summation"
+    # model.md keeps p = k(ρ − ρ₀) < 0 (cohesion); false clamps p ≥ 0, so a free surface,
+    # whose kernel sum falls short of ρ₀, does not start under tension
+    negative_pressure: bool = True
 
     def scaled(self, factor: float) -> "Scene":
         """The same scene with tank and blocks scaled by ``factor`` (more particles, same fluid)."""
@@ -96,6 +105,8 @@ SCHEMA = {
     "max_particles": int,
     "pressure_solver": str,
     "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int},
+    "density": str,
+    "negative_pressure": bool,
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
 
@@ -238,10 +249,18 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
     if not (0.0 < pc.density_error_target < 1.0 and 1 <= pc.min_iterations <= pc.max_iterations <= 1000):
         raise SceneError(f"{source}: pcisph needs 0 < density_error_target < 1 and "
                          f"1 ≤ min_iterations ≤ max_iterations ≤ 1000")
+    density = data.get("density", "summation")
+    if density not in DENSITY_METHODS:
+        raise SceneError(f"{source}: density must be one of {DENSITY_METHODS}, got {density!r}")
+    negative_pressure = data.get("negative_pressure", True)
+    if density == "continuity" and negative_pressure:
+        raise SceneError(f"{source}: density: continuity needs negative_pressure: false (under tension an "
+                         f"evolved density has no lower bound and falls through zero in splashes)")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),
                  surface_tension_enabled=terms.get("surface_tension", True),
                  time_step=replace(ts, dt=float(ts.dt), cfl_factor=float(ts.cfl_factor), dt_min=float(ts.dt_min)),
                  max_particles=max_particles, pressure_solver=solver_name,
-                 pcisph=replace(pc, density_error_target=float(pc.density_error_target)))
+                 pcisph=replace(pc, density_error_target=float(pc.density_error_target)),
+                 density=density, negative_pressure=negative_pressure)

@@ -36,6 +36,9 @@ def write(tmp_path, text):
     ("fluid_blocks:\n  - {min: [0, 0, 0], max: [9, 0.1, 0.1]}\n", ["fluid_blocks[0]"]),
     ("fluid_blocks:\n  - {min: [0, 0, 0], maks: [0.1, 0.1, 0.1]}\n", ["fluid_blocks[0].maks"]),
     ("terms:\n  surface_tension: 1\n", ["terms.surface_tension", "bool"]),
+    ("density: guessed\n", ["density", "guessed", "continuity"]),
+    ("negative_pressure: no_thanks\n", ["negative_pressure", "bool"]),
+    ("density: continuity\n", ["continuity", "negative_pressure: false"]),
 ])
 def test_bad_scene_is_named(tmp_path, text, words):
     with pytest.raises(SceneError) as err:

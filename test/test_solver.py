@@ -51,6 +51,61 @@ def test_internal_forces_conserve_momentum(dim):
     assert np.abs(total).max() < 1e-12 * scale
 
 
+def colliding_blocks_energy(density, stiffness=300.0, duration=0.3):
+    """Relative change of kinetic + elastic energy, (min, max) of E/E₀ − 1, while two 2D
+    blocks thrown at each other at 2 m/s collide and splash in zero gravity, in a tank so
+    large that no particle reaches a wall: no viscosity, σ, walls or forcing act, so an
+    exact pressure force conserves this energy. p ≥ 0, so the blocks start unstressed."""
+    s = Solver.from_scene("dam_break_2d", {
+        "tank": {"size": [3.6, 4.0]},
+        "fluid_blocks": [{"min": [1.3, 1.85], "max": [1.7, 2.15]}, {"min": [1.9, 1.85], "max": [2.3, 2.15]}],
+        "fluid": {"stiffness": stiffness, "viscosity": 0.0, "surface_tension": 0.0, "gravity": [0.0, 0.0]},
+        "density": density, "negative_pressure": False})
+    s.velocities[:, 0] = np.where(s.positions[:, 0] < 1.8, 2.0, -2.0)
+    fl = s.fluid
+
+    def energy():
+        return 0.5 * fl.particle_mass * float((s.velocities ** 2).sum()) + metrics.internal_energy(
+            s.densities, fl.rest_density, fl.stiffness, fl.particle_mass, negative_pressure=False)
+    e0, changes = energy(), []
+    while s.time < duration - 1e-9:
+        s.advance(0.01)
+        changes.append(energy() / e0 - 1.0)
+        assert inside_tank(s) and (s.positions[:, 0] > 0.1).all() and (s.positions[:, 0] < 3.5).all()
+    return min(changes), max(changes)
+
+
+def test_pressure_force_conserves_energy_with_continuity_density():
+    """With dρ/dt from the pressure force's own gradient, the force's work is exactly the
+    change of elastic energy, so the collision keeps its energy to the time-stepping error."""
+    low, high = colliding_blocks_energy("continuity")
+    assert -0.005 < low and high < 0.005  # measured: within 0.07 %
+
+
+def test_spiky_gradient_on_poly6_density_makes_energy():
+    """model.md's pairing (Poly6 density, Spiky gradient) is not a conservative force: the
+    same collision ends with far more energy than it had (measured: +60 % at k = 300).
+    This is the energy gain the report finds for stiff WCSPH; the test shows the measure
+    above can see it."""
+    _, high = colliding_blocks_energy("summation")
+    assert high > 0.2
+
+
+@pytest.mark.parametrize("negative_pressure", [True, False])
+def test_clamped_pressure_leaves_a_free_block_at_rest(negative_pressure):
+    """A block at rest in zero gravity, without σ: its inside sums to ρ₀ but its surface falls short, so
+    model.md's p = k(ρ − ρ₀) < 0 pulls the surface in and sets the block moving; with
+    p ≥ 0 nothing acts and it stays at rest."""
+    s = Solver.from_scene("dam_break_2d", {
+        "fluid_blocks": [{"min": [0.6, 0.2], "max": [1.0, 0.6]}],
+        "fluid": {"stiffness": 300.0, "surface_tension": 0.0, "gravity": [0.0, 0.0]},
+        "negative_pressure": negative_pressure})
+    s.advance(0.05)
+    assert (s.pressures < 0).any() == negative_pressure
+    speed = float(np.abs(s.velocities).max())
+    assert (speed > 0.5) if negative_pressure else (speed < 1e-9)  # 0 up to rounding
+
+
 @pytest.fixture(scope="module")
 def settled_tank():
     s = Solver.from_scene("hydrostatic_3d")
@@ -213,6 +268,29 @@ def test_non_finite_step_is_redone_smaller(monkeypatch):
     s.step()
     assert s.retries == 1 and s.last_dt == pytest.approx(0.002)
     assert np.isfinite(s.positions).all() and np.isfinite(s.velocities).all()
+
+
+def test_redone_step_restores_evolved_density(monkeypatch):
+    """With the continuity equation density is state: a redone step starts again from the
+    step's own densities, so it ends exactly where a clean step of Δt/4 ends."""
+    over = {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 300.0}}
+    clean, redone = Solver.from_scene("dam_break_2d", over), Solver.from_scene("dam_break_2d", over)
+    for s in (clean, redone):
+        s.advance(0.05)
+    clean.step(0.0002)
+    real = solver_module.integration.motion_extremes
+    calls = []
+
+    def non_finite_once(velocity, accel, n):
+        calls.append(n)
+        return (0.0, 0.0, 1) if len(calls) == 1 else real(velocity, accel, n)
+    monkeypatch.setattr(solver_module.integration, "motion_extremes", non_finite_once)
+    redone.step(0.0008)
+    assert redone.retries == 1
+    ia, ib = np.argsort(clean.particle_ids), np.argsort(redone.particle_ids)
+    np.testing.assert_array_equal(clean.densities[ia], redone.densities[ib])
+    np.testing.assert_array_equal(clean.positions[ia], redone.positions[ib])
+    assert not np.allclose(clean.densities, clean.fluid.rest_density)  # density did evolve
 
 
 def test_divergence_raises_and_keeps_last_finite_state(monkeypatch):

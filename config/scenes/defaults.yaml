@@ -26,3 +26,5 @@ pcisph:
   density_error_target: 0.01  # iterate until max(ρ*/ρ₀ − 1) is below this
   min_iterations: 3
   max_iterations: 50
+density: summation          # summation: ρ = Σ m W_poly6 (model.md) | continuity: dρ/dt = Σ m v_ij·∇W_spiky (WCSPH; energy-conserving)
+negative_pressure: true     # model.md keeps p < 0 (cohesion); false clamps p at 0

@@ -38,9 +38,14 @@ def list_kernel_sum(position, i, neighbour_list, base, count, h2):
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, mass, c_poly6,
-                     rest_density, stiffness, density, pressure, pressure_term, volume,
-                     neighbour_list, stride, neighbour_count):
-    """ρ_i = Σ_j m W_poly6 (4.17, j = i included) and p_i = k (ρ_i − ρ₀) (4.24).
+                     c_spiky, rest_density, stiffness, pressure_floor, continuity_dt, drift_velocity,
+                     density, pressure, pressure_term, volume, neighbour_list, stride,
+                     neighbour_count):
+    """ρ_i = Σ_j m W_poly6 (4.17, j = i included) if ``continuity_dt`` < 0, else the
+    continuity equation ρ_i += Δt Σ_j m (u_i − u_j)·∇W_spiky at these positions with the
+    step's ``drift_velocity`` u (Δt = ``continuity_dt``, 0 keeps ρ); then
+    p_i = max(floor, k (ρ_i − ρ₀)) (4.24; ``pressure_floor`` −inf as in model.md, or 0 to
+    clamp negative pressure).
 
     Also stores p_i/ρ_i² and m/ρ_i (what the force pass needs of each neighbour)
     and the neighbours found: row i's first ``neighbour_count[i]`` entries of
@@ -61,12 +66,50 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
                     dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
                     neighbour_list[base + min(count, stride - 1)] = j
                     count += (dx * dx + dy * dy + dz * dz) < h2
-        rho = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, min(count, stride), h2)
-        density[i] = rho
-        pressure[i] = stiffness * (rho - rest_density)
-        pressure_term[i] = pressure[i] / (rho * rho)
-        volume[i] = mass / rho
+        if continuity_dt < 0.0:
+            density[i] = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base,
+                                                          min(count, stride), h2)
+        elif continuity_dt > 0.0:
+            density[i] += continuity_dt * _density_rate(position, drift_velocity, i, neighbour_list, base,
+                                                        min(count, stride), h, mass, c_spiky)
+        _store_pressure(i, density[i], rest_density, stiffness, pressure_floor, mass, pressure,
+                        pressure_term, volume)
         neighbour_count[i] = count
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def advance_density(position, velocity, n, neighbour_list, stride, neighbour_count, h, mass, c_spiky,
+                    dt, density):
+    """ρ_i += Δt dρ_i/dt over the current neighbour lists (``Solver._wcsph_step``)."""
+    for i in prange(n):
+        density[i] += dt * _density_rate(position, velocity, i, neighbour_list, i * stride,
+                                         neighbour_count[i], h, mass, c_spiky)
+
+
+@njit(inline="always", cache=True)
+def _density_rate(position, velocity, i, neighbour_list, base, count, h, mass, c_spiky):
+    """dρ_i/dt = Σ_j m (v_i − v_j)·∇W_spiky, kg/m³/s: with the gradient of the pressure force
+    (4.19), whose work then equals the change of elastic energy, so the pair conserves energy."""
+    total = 0.0
+    for c in range(count):
+        j = neighbour_list[base + c]
+        dx = position[i, 0] - position[j, 0]
+        dy = position[i, 1] - position[j, 1]
+        dz = position[i, 2] - position[j, 2]
+        g = spiky_gradient_factor(math.sqrt(dx * dx + dy * dy + dz * dz), h, c_spiky)
+        total += g * ((velocity[i, 0] - velocity[j, 0]) * dx + (velocity[i, 1] - velocity[j, 1]) * dy +
+                      (velocity[i, 2] - velocity[j, 2]) * dz)
+    return mass * total
+
+
+@njit(inline="always", cache=True)
+def _store_pressure(i, rho, rest_density, stiffness, pressure_floor, mass, pressure, pressure_term,
+                    volume):
+    """p_i = max(floor, k (ρ_i − ρ₀)), p_i/ρ_i² and m/ρ_i: what the force pass reads of i."""
+    p = max(pressure_floor, stiffness * (rho - rest_density))
+    pressure[i] = p
+    pressure_term[i] = p / (rho * rho)
+    volume[i] = mass / rho
 
 
 @njit(inline="always", cache=True)
@@ -158,7 +201,7 @@ def accelerations(position, velocity_est, pressure_term, volume, density, n, nei
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def all_pairs_density_pressure(position, n, h, mass, c_poly6, rest_density, stiffness,
-                               density, pressure, pressure_term, volume):
+                               pressure_floor, density, pressure, pressure_term, volume):
     """The thesis's O(n²) density: every particle tests every other one."""
     h2 = h * h
     for i in prange(n):
@@ -168,11 +211,9 @@ def all_pairs_density_pressure(position, n, h, mass, c_poly6, rest_density, stif
             dy = position[i, 1] - position[j, 1]
             dz = position[i, 2] - position[j, 2]
             total += poly6(dx * dx + dy * dy + dz * dz, h2, 1.0)
-        rho = mass * c_poly6 * total
-        density[i] = rho
-        pressure[i] = stiffness * (rho - rest_density)
-        pressure_term[i] = pressure[i] / (rho * rho)
-        volume[i] = mass / rho
+        density[i] = mass * c_poly6 * total
+        _store_pressure(i, density[i], rest_density, stiffness, pressure_floor, mass, pressure,
+                        pressure_term, volume)
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
