@@ -86,19 +86,28 @@ def sweep(quick, with_pcisph=True, stiffness=(3.0, 30.0, 300.0)):
         out.append(Setting(f"WCSPH k={k:g} adaptive", {"fluid": {"stiffness": k}}))
     out.append(Setting(f"WCSPH k={ks[-1]:g} fixed dt=1ms", {"fluid": {"stiffness": ks[-1]},
                                                              "time_step": {"mode": "fixed", "dt": 0.001}}))
+    for k in ks if not quick else ks[-1:]:
+        out.append(Setting(f"WCSPH k={k:g} adaptive {CONSERVATIVE_LABEL}", {"fluid": {"stiffness": k}, **CONSERVATIVE}))
     if not quick:
         out.append(Setting(f"WCSPH k={ks[-1]:g} adaptive λ=0.2", {"fluid": {"stiffness": ks[-1]},
                                                                    "time_step": {"cfl_factor": 0.2}}))
         for r in (1.25, 0.8):
             out.append(Setting(f"WCSPH k={ks[-1]:g} spacing×{r:g}", {"fluid": {"stiffness": ks[-1]}}, r))
     if with_pcisph:
-        out.append(Setting("PCISPH 1%", {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}))
+        pcisph = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
+        out.append(Setting("PCISPH 1%", pcisph))
         if not quick:
             out.append(Setting("PCISPH 0.3%", {"pressure_solver": "pcisph", "time_step": {"dt": 0.005},
                                                "pcisph": {"density_error_target": 0.003}}))
             out.append(Setting("PCISPH 1% spacing×0.8", {"pressure_solver": "pcisph",
                                                          "time_step": {"dt": 0.005}}, 0.8))
     return out
+
+
+# the energy-conserving WCSPH: density by the continuity equation (so the pressure force's
+# work is the elastic energy's change), pressure clamped at 0
+CONSERVATIVE = {"density": "continuity", "negative_pressure": False}
+CONSERVATIVE_LABEL = "continuity ρ"
 
 
 class OverBudget(RuntimeError):
@@ -108,13 +117,13 @@ class OverBudget(RuntimeError):
 BUDGET = {"s": 300.0}  # wall seconds one accuracy run may take (set from --quick in main)
 
 
-def run_for(solver, duration, sample_every, sample):
-    """Advance ``duration`` s, calling ``sample(solver)`` every ``sample_every`` s; returns
-    wall seconds spent stepping. Raises OverBudget past the run's wall budget."""
+def run_for(solver, until, sample_every, sample):
+    """Advance to simulated time ``until`` (s), calling ``sample(solver)`` every ``sample_every``
+    s; returns wall seconds spent stepping. Raises OverBudget past the run's wall budget."""
     wall = 0.0
-    while solver.time < duration - 1e-9:
+    while solver.time < until - 1e-9:
         t0 = time.perf_counter()
-        solver.advance(min(sample_every, duration - solver.time), deadline=t0 + BUDGET["s"] - wall)
+        solver.advance(min(sample_every, until - solver.time), deadline=t0 + BUDGET["s"] - wall)
         wall += time.perf_counter() - t0
         sample(solver)
         if wall > BUDGET["s"]:
@@ -166,19 +175,30 @@ def dam_break(setting, quick, scene_name, out_dir):
             "T": list(T), "Z": list(Z), "steps": s.steps}
 
 
+SLOSH_SETTLE = (6, 0.25)   # damped relaxation to rest: 6 times, run 0.25 s and stop every particle
+SLOSH_PUSH = (0.5, 0.3)    # m/s² for s: small, so that the wave stays near linear (amplitude ≈ 1 cm)
+
+
 def sloshing(setting, quick):
+    """Settle the layer at rest, push it sideways briefly, then time the free oscillation of
+    the centre of mass, whose slowest component is the first standing-wave mode."""
     s = Solver(setting.scene("slosh_2d"))
-    s.set_body_acceleration((2.0, 0.0, 0.0))
-    s.advance(0.2)
+    times, interval = SLOSH_SETTLE
+    wall = 0.0
+    for _ in range(times):
+        wall += run_for(s, s.time + interval, interval, lambda _: None)
+        s.velocities[:] = 0.0
+    s.set_body_acceleration((SLOSH_PUSH[0], 0.0, 0.0))
+    wall += run_for(s, s.time + SLOSH_PUSH[1], SLOSH_PUSH[1], lambda _: None)
     s.set_body_acceleration((0.0, 0.0, 0.0))
-    duration = 3.0 if quick else 6.0
+    start, duration = s.time, 4.0 if quick else 8.0
     t, com = [], []
-    wall = run_for(s, 0.2 + duration, 0.01, lambda sol: (t.append(sol.time), com.append(sol.positions[:, 0].mean())))
+    wall += run_for(s, start + duration, 0.01, lambda sol: (t.append(sol.time), com.append(sol.positions[:, 0].mean())))
     depth = float(s.n * s.fluid.particle_mass / (s.fluid.rest_density * s.scene.tank_size[0]))
     expected = metrics.standing_wave_period(s.scene.tank_size[0], depth, G)
     period = metrics.oscillation_period(t, com)
     return {"error": abs(period - expected) / expected, "period_s": period, "theory_period_s": expected,
-            "depth_m": depth, "particles": s.n, "cost_s_per_sim_s": wall / duration, "steps": s.steps,
+            "depth_m": depth, "particles": s.n, "cost_s_per_sim_s": wall / s.time, "steps": s.steps,
             "t": t, "com_x": com}
 
 
@@ -205,7 +225,8 @@ def stability_cases(quick):
     for k in (3.0, 30.0, 300.0, 3000.0):
         for mode in ("adaptive", "fixed"):
             ts = {"mode": mode, "dt": 0.005} if mode == "fixed" else {}
-            # promised: adaptive steps up to k = 30; stiffer runs gain energy, λ = 0.1 included
+            # promised: adaptive steps up to k = 30 with model.md's pressure force; stiffer
+            # runs gain energy (a Spiky gradient on a Poly6 density is not conservative)
             cases.append(StabilityCase(f"k={k:g} {mode}" + (" Δt=5ms" if mode == "fixed" else ""),
                                        "dam_break_2d", {"fluid": {"stiffness": k}, "time_step": ts},
                                        0.5 if quick else 2.0, must_be_stable=(mode == "adaptive" and k <= 30)))
@@ -213,6 +234,9 @@ def stability_cases(quick):
             cases.append(StabilityCase(f"k={k:g} adaptive λ=0.1", "dam_break_2d",
                                        {"fluid": {"stiffness": k}, "time_step": {"cfl_factor": 0.1}},
                                        0.5 if quick else 2.0, must_be_stable=False))
+            cases.append(StabilityCase(f"k={k:g} adaptive, {CONSERVATIVE_LABEL}", "dam_break_2d",
+                                       {"fluid": {"stiffness": k}, **CONSERVATIVE},
+                                       0.5 if quick else 2.0, must_be_stable=True))
     for mu in (3.5, 35.0, 350.0):
         cases.append(StabilityCase(f"μ={mu:g} Pa·s adaptive", "dam_break_2d", {"fluid": {"viscosity": mu}},
                                    0.5 if quick else 2.0, must_be_stable=True))
@@ -221,8 +245,8 @@ def stability_cases(quick):
     for c in (0.0, 0.5, 1.0):
         cases.append(StabilityCase(f"restitution {c:g}", "dam_break_2d", {"fluid": {"restitution": c}},
                                    0.5 if quick else 2.0, True))
-    cases.append(StabilityCase("PCISPH dam break", "dam_break_2d",
-                               {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}, 0.5 if quick else 2.0, True))
+    pcisph = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
+    cases.append(StabilityCase("PCISPH dam break", "dam_break_2d", pcisph, 0.5 if quick else 2.0, True))
     cases.append(StabilityCase("block dropped from 2× the layer height (drop_3d)", "drop_3d", {},
                                0.6 if quick else 2.0, True))
 
@@ -256,6 +280,17 @@ def stability_cases(quick):
     return cases
 
 
+def total_energy(solver):
+    """Kinetic + potential + the equation of state's elastic energy, J (PCISPH has no
+    equation of state: its pressure is a constraint force)."""
+    fl = solver.fluid
+    e = metrics.mechanical_energy(solver.positions, solver.velocities, fl.particle_mass, G)
+    if solver.pressure_solver == "wcsph":
+        e += metrics.internal_energy(solver.densities, fl.rest_density, fl.stiffness, fl.particle_mass,
+                                     solver.scene.negative_pressure)
+    return e
+
+
 DENSITY_RATIO_LIMIT = 10.0   # max ρ/ρ₀ beyond which a state is not water any more
 ENERGY_GAIN_LIMIT = 0.10     # (E_max − E₀)/|E₀| an unforced run may show (start-up transients)
 
@@ -265,7 +300,7 @@ def run_stability(case):
     if case.setup:
         case.setup(s)
     lid, size = s.scene.tank_size[2], np.array(s.scene.tank_size)
-    e0 = metrics.mechanical_energy(s.positions, s.velocities, s.fluid.particle_mass, G)
+    e0 = total_energy(s)
     worst_density, energy_gain, error, nan, escaped = 0.0, -math.inf, "", 0, 0
     t0 = time.perf_counter()
     try:
@@ -280,7 +315,7 @@ def run_stability(case):
             nan += int((~np.isfinite(s.positions)).any(axis=1).sum())
             escaped = max(escaped, int(((s.positions < -1e-9) | (s.positions > size + 1e-9)).any(axis=1).sum()))
             worst_density = max(worst_density, float((s.densities / s.fluid.rest_density).max()))
-            e = metrics.mechanical_energy(s.positions, s.velocities, s.fluid.particle_mass, G)
+            e = total_energy(s)
             energy_gain = max(energy_gain, (e - e0) / abs(e0))
     except SimulationDiverged as exc:
         error = str(exc).split(";")[0]
@@ -427,8 +462,19 @@ def write_markdown(report, out):
     failing = [r for r in report["stability"] if not r["stable"]]
     lines += ["", ("Failing combinations: " + "; ".join(f"{r['case']} ({r['why'] or 'unstable'})" for r in failing))
               if failing else "Every combination ran stable.", "",
-              "Energy gain is (E_max − E₀)/|E₀| of kinetic plus potential energy over the run; "
-              "a positive value in an unforced case means the integrator added energy.", "",
+              "Energy gain is (E_max − E₀)/|E₀| over the run of kinetic + potential + elastic energy "
+              "(Σ m k (ln(ρ/ρ₀) + ρ₀/ρ − 1), the work stored by p = k(ρ − ρ₀)); viscosity and inelastic "
+              "walls only remove energy, so a gain in an unforced case is energy the scheme made.", "",
+              "Why stiff WCSPH gains energy: model.md sums density with Poly6 (4.17) but takes the "
+              "pressure force from Spiky's gradient (4.19), so the force is not the gradient of the "
+              "elastic energy: it does net work around closed particle paths, in proportion to k, and a "
+              "smaller Δt does not change that (the λ = 0.1 rows). Evolving density by the continuity "
+              "equation with the force's own gradient, dρ/dt = Σ m (v_i − v_j)·∇W_spiky (scene "
+              f"`density: continuity`, rows '{CONSERVATIVE_LABEL}'), makes the pressure's work equal the "
+              "change of elastic energy (`test_solver.py::test_pressure_force_conserves_energy_with_"
+              "continuity_density`). Negative pressure adds a second source: a free surface's kernel sum "
+              "falls short of ρ₀, so at rest it holds elastic energy ∝ k that the tension releases as "
+              "motion (`negative_pressure: false` clamps p ≥ 0).", "",
               "## Cost of each pass, per scene", "",
               "| scene | particles | viscosity | surface tension | sort | density | forces | integrate | "
               "force pass: all / no σ / no μ / pressure only (ms) |", "|---|---|---|---|---|---|---|---|---|"]
@@ -452,12 +498,13 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    BUDGET["s"] = 40.0 if args.quick else 600.0
+    BUDGET["s"] = 40.0 if args.quick else 300.0
     settings = {"hydrostatic_3d": sweep(args.quick, stiffness=(50.0, 200.0, 800.0)),
                 "dam_break_2d": sweep(args.quick), "dam_break_3d": sweep(args.quick, stiffness=(3.0, 30.0, 100.0)),
                 "sloshing_2d": sweep(args.quick, stiffness=(3.0, 30.0, 300.0))}
-    if args.quick:  # 3D dam break: the two extremes only
-        settings["dam_break_3d"] = [settings["dam_break_3d"][1], settings["dam_break_3d"][-1]]
+    if args.quick:  # 3D dam break: model.md's k = 30 and the continuity density only
+        settings["dam_break_3d"] = [r for r in settings["dam_break_3d"]
+                                    if r.label in ("WCSPH k=30 adaptive", f"WCSPH k=30 adaptive {CONSERVATIVE_LABEL}")]
     cases = stability_cases(args.quick)
     progress = Progress(sum(len(v) for v in settings.values()) + len(cases) + 1)
     accuracy = {}
