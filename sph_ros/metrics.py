@@ -21,14 +21,19 @@ def dimensionless_front(t, front, a, g):
     return np.asarray(t) * math.sqrt(2.0 * g / a), np.asarray(front) / a
 
 
-def front_error(T_sim, Z_sim, T_exp, Z_exp):
-    """RMS of Z_sim − Z_exp at the experiment's times within the simulated range, and the
-    number of points compared."""
+def front_error(T_sim, Z_sim, T_exp, Z_exp, T_end=None, Z_wall=math.inf):
+    """RMS of Z_sim − Z_exp over the experiment's points in the window [T_sim[0], T_end]
+    (default: the simulated range) where the experiment's front is still short of the far
+    wall, ``Z_wall``; and the number of points compared. A run that stopped when its front
+    reached the wall holds its last value there, so every run of a case is compared on the
+    same points and a front that arrives early is counted as early."""
     T_sim, Z_sim = np.asarray(T_sim), np.asarray(Z_sim)
-    inside = (np.asarray(T_exp) >= T_sim.min()) & (np.asarray(T_exp) <= T_sim.max())
+    T_exp, Z_exp = np.asarray(T_exp), np.asarray(Z_exp)
+    T_end = T_sim.max() if T_end is None else T_end
+    inside = (T_exp >= T_sim.min()) & (T_exp <= T_end) & (Z_exp <= Z_wall)
     if not inside.any():
         return math.nan, 0
-    diff = np.interp(np.asarray(T_exp)[inside], T_sim, Z_sim) - np.asarray(Z_exp)[inside]
+    diff = np.interp(T_exp[inside], T_sim, Z_sim) - Z_exp[inside]
     return float(np.sqrt(np.mean(diff ** 2))), int(inside.sum())
 
 

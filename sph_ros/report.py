@@ -140,7 +140,10 @@ def hydrostatic(setting, quick):
     worst, mean, bottom = metrics.hydrostatic_profile(s.positions, s.pressures, s.scene.tank_size,
                                                       s.fluid.particle_mass, G, s.spacing)
     e = s.densities / s.fluid.rest_density - 1.0
-    return {"error": mean, "profile_max_bin_error": worst, "profile_mean_error": mean,
+    why = {} if math.isfinite(mean) else {
+        "why": f"no particle between 2 spacings above the floor and below the surface "
+               f"(layer {float(s.positions[:, 2].max()):.3f} m, spacing {s.spacing:.4f} m): too coarse to measure"}
+    return {**why, "error": mean, "profile_max_bin_error": worst, "profile_mean_error": mean,
             "bottom_pressure_pa": bottom, "max_abs_density_error": float(np.abs(e).max()),
             "max_compression": float(e.max()), "mean_abs_density_error": float(np.abs(e).mean()),
             "residual_kinetic_energy_j": s.kinetic_energy(), "particles": s.n,
@@ -166,7 +169,10 @@ def dam_break(setting, quick, scene_name, out_dir):
             raise OverBudget(f"stopped after {wall:.0f} s wall at t = {s.time:.3f} s (Δt {s.last_dt:.2e} s)")
     T, Z = metrics.dimensionless_front(t, front, a, G)
     T_exp, Z_exp = martin_moyce()
-    rms, points = metrics.front_error(T, Z, T_exp, Z_exp)
+    # the same window for every run of the case: up to the planned duration, while the
+    # experiment's front is short of the far wall (a run that hit the wall stays there)
+    T_end, Z_wall = metrics.dimensionless_front(duration, far_wall, a, G)
+    rms, points = metrics.front_error(T, Z, T_exp, Z_exp, T_end=float(T_end), Z_wall=float(Z_wall))
     name = f"{scene_name}_{slug(setting.label)}_front.json"
     (out_dir / name).write_text(json.dumps({"t": t, "front": front, "a": a, "H": H, "g": G,
                                             "scene": scene_name, "setting": setting.label}))
@@ -246,7 +252,8 @@ def stability_cases(quick):
         cases.append(StabilityCase(f"restitution {c:g}", "dam_break_2d", {"fluid": {"restitution": c}},
                                    0.5 if quick else 2.0, True))
     pcisph = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
-    cases.append(StabilityCase("PCISPH dam break", "dam_break_2d", pcisph, 0.5 if quick else 2.0, True))
+    # not promised: over 2 s PCISPH gains energy (the full run: +4000 %), see the text
+    cases.append(StabilityCase("PCISPH dam break", "dam_break_2d", pcisph, 0.5 if quick else 2.0, False))
     cases.append(StabilityCase("block dropped from 2× the layer height (drop_3d)", "drop_3d", {},
                                0.6 if quick else 2.0, True))
 
@@ -475,6 +482,10 @@ def write_markdown(report, out):
               "continuity_density`). Negative pressure adds a second source: a free surface's kernel sum "
               "falls short of ρ₀, so at rest it holds elastic energy ∝ k that the tension releases as "
               "motion (`negative_pressure: false` clamps p ≥ 0).", "",
+              "PCISPH sums density with Poly6 and pushes with Spiky's gradient, the same pair: it holds "
+              "the density target, but over longer runs it gains energy too (PCISPH dam break row) and "
+              "the sloshing layer, settling from rest, blows up from the floor; a smaller Δt does not "
+              "help. Use it for short transients only.", "",
               "## Cost of each pass, per scene", "",
               "| scene | particles | viscosity | surface tension | sort | density | forces | integrate | "
               "force pass: all / no σ / no μ / pressure only (ms) |", "|---|---|---|---|---|---|---|---|---|"]

@@ -20,6 +20,14 @@ def test_front_error_is_zero_on_the_data_and_known_offset():
     assert rms == pytest.approx(0.5) and n == 2  # T = 9 lies outside the simulated range
 
 
+def test_front_error_holds_an_early_front_at_the_wall():
+    """A run that stopped at T = 2 when its front reached the wall is compared at T = 3 as
+    still at the wall; the experiment's point beyond the wall (Z = 5 > 3.5) is left out."""
+    T = np.linspace(0, 2, 21)
+    rms, n = metrics.front_error(T, 1 + T, [1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 3.4, 5.0], T_end=4.0, Z_wall=3.5)
+    assert n == 3 and rms == pytest.approx(math.sqrt(0.4 ** 2 / 3))
+
+
 def test_dimensionless_front():
     T, Z = metrics.dimensionless_front([0.5], [0.4], a=0.2, g=9.82)
     assert T[0] == pytest.approx(0.5 * math.sqrt(2 * 9.82 / 0.2)) and Z[0] == pytest.approx(2.0)
