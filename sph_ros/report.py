@@ -209,7 +209,8 @@ def sloshing(setting, quick):
 
 
 def slug(text):
-    return "".join(c if c.isalnum() else "_" for c in text).strip("_").lower()
+    """An ASCII file-name part of a label (ρ, λ and other non-ASCII become _)."""
+    return "".join(c if c.isascii() and c.isalnum() else "_" for c in text).strip("_").lower()
 
 
 # --------------------------------------------------------------- stability
@@ -371,9 +372,9 @@ def plots(results, out):
     for case in ("dam_break_2d", "dam_break_3d"):
         fig, ax = plt.subplots(figsize=(6, 4))
         ax.plot(T_exp, Z_exp, "ko", label="Martin & Moyce 1952 (n² = 2)")
-        for r in results[case]:
-            if "T" in r:
-                ax.plot(r["T"], r["Z"], label=r["setting"])
+        for i, r in enumerate(results[case]):
+            if "T" in r:  # the colour cycle has 10 colours: a new line style after each 10
+                ax.plot(r["T"], r["Z"], ("-", "--", ":")[i // 10 % 3], label=r["setting"])
         ax.set_xlabel("T = t √(2g/a)")
         ax.set_ylabel("Z = front / a")
         ax.set_title(f"surge front, {case}")

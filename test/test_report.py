@@ -1,11 +1,13 @@
 """The quick report: runs end to end, exports the fronts, and stays within the stated errors.
 
-Tolerances, from the quick run on this 2-core machine with margin (the report prints the
-figures): hydrostatic mean profile error (WCSPH k = 200) 0.061 → < 0.10; dam-break front
-RMS in Z = x/a against Martin & Moyce: 2D, k = 30, 0.38 → < 0.7 (model.md's density) and
-0.10 → < 0.3 (continuity density); 3D, k = 30, 0.28 → < 0.6 and 0.17 → < 0.5; sloshing
-period with the continuity density, k = 30, 3.1 % → < 8 % (model.md's form is not held to a
-figure there: at k = 30 it boils, and its period moves with rounding, 3–15 %)."""
+Tolerances, from the quick run and the full run (docs/report/, 2026-12-13) on this 2-core
+machine, with margin; figures as quick / full. Hydrostatic mean profile error, WCSPH
+k = 200: 0.061 / 0.038 → < 0.10. Dam-break front RMS in Z = x/a against Martin & Moyce,
+k = 30: 2D 0.38 / 0.50 → < 0.7 and 3D 0.28 / 0.31 → < 0.6 with model.md's density; 2D
+0.10 / 0.12 → < 0.25 and 3D 0.17 / 0.17 → < 0.35 with the continuity density. Sloshing
+period with the continuity density, k = 30: 3.1 % / 3.7 % → < 8 % (model.md's form is not
+held to a figure there: at k = 30 it boils, 4.6 % / 24.5 %, and its period moves with
+rounding)."""
 import json
 import subprocess
 
@@ -16,9 +18,9 @@ from rosgraph import executable
 CONTINUITY = "WCSPH k=30 adaptive continuity ρ"
 TOLERANCE = {("hydrostatic_3d", "WCSPH k=200 adaptive"): 0.10,
              ("dam_break_2d", "WCSPH k=30 adaptive"): 0.7,
-             ("dam_break_2d", CONTINUITY): 0.3,
+             ("dam_break_2d", CONTINUITY): 0.25,
              ("dam_break_3d", "WCSPH k=30 adaptive"): 0.6,
-             ("dam_break_3d", CONTINUITY): 0.5,
+             ("dam_break_3d", CONTINUITY): 0.35,
              ("sloshing_2d", CONTINUITY): 0.08}
 
 
