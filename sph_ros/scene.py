@@ -76,7 +76,8 @@ class Scene:
     pressure_solver: str = "wcsph"       # wcsph (model.md) or pcisph
     pcisph: PcisphSettings = field(default_factory=PcisphSettings)
     # "summation": ρ = Σ m W_poly6 (model.md 4.17); "continuity": WCSPH evolves
-    # dρ/dt = Σ m (v_i − v_j)·∇W_spiky, the force's own gradient, so that the pressure force
+    # dρ/dt = Σ m (u_i − u_j)·∇W_spiky (u: a step's displacement over Δt), the force's own
+    # gradient, so that the pressure force
     # conserves energy (with summation it does not: the Poly6 sum and the Spiky gradient
     # do not match, and stiff fluids gain energy)
     density: str = "summation"

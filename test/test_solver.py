@@ -65,7 +65,7 @@ def colliding_blocks_energy(density, stiffness=300.0, duration=0.3):
     fl = s.fluid
 
     def energy():
-        return 0.5 * fl.particle_mass * float((s.velocities ** 2).sum()) + metrics.internal_energy(
+        return s.kinetic_energy() + metrics.internal_energy(
             s.densities, fl.rest_density, fl.stiffness, fl.particle_mass, negative_pressure=False)
     e0, changes = energy(), []
     while s.time < duration - 1e-9:

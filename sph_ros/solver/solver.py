@@ -212,7 +212,8 @@ class Solver:
 
     @property
     def pressures(self):
-        """(n,) pressures p = k(ρ − ρ₀), Pa."""
+        """(n,) pressures, Pa: WCSPH's p = k(ρ − ρ₀) (clamped at 0 without negative pressure),
+        PCISPH's solved pressure."""
         return self._pressure[:self.n]
 
     @property
