@@ -327,3 +327,46 @@ def test_advance_lands_on_the_requested_time():
     steps = s.advance(1 / 60)
     assert s.time == pytest.approx(1 / 60, abs=1e-15) and steps == s.last_substeps >= 1
     assert load_scene("dam_break_2d").dim == 2 and np.all(s.positions[:, 1] == 0.0)
+
+
+def test_exactly_full_neighbour_list_keeps_every_neighbour():
+    """A list with exactly as many slots as neighbours must not lose the last one to a later
+    candidate (the branch-free append writes every candidate somewhere)."""
+    wide = Solver.from_scene("dam_break_3d")
+    entries = int(wide.neighbour_counts.max()) + 1  # the list holds the particle itself too
+    tight = Solver(load_scene("dam_break_3d"), neighbour_slots=entries)
+    np.testing.assert_array_equal(tight.densities, wide.densities)
+    np.testing.assert_array_equal(tight.accelerations, wide.accelerations)
+    assert tight.neighbour_slots > entries  # a full list counts as an overflow: it grew
+
+
+def fail_first_try(monkeypatch):
+    """Make the first try of the next step report a bad state, as a blow-up would."""
+    real = solver_module.integration.motion_extremes
+    calls = []
+
+    def bad_once(velocity, accel, n):
+        calls.append(n)
+        return (0.0, 0.0, 1) if len(calls) == 1 else real(velocity, accel, n)
+    monkeypatch.setattr(solver_module.integration, "motion_extremes", bad_once)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 30.0}},
+    {"pressure_solver": "pcisph"}], ids=["continuity", "pcisph"])
+def test_redone_step_after_particles_changed_cells(monkeypatch, overrides):
+    """The failed try re-sorted the particles; the redone step must not read that try's
+    neighbour lists against rows restored to the old order: it ends exactly where a clean
+    step of Δt/4 ends."""
+    clean, redone = (Solver.from_scene("dam_break_2d", overrides) for _ in range(2))
+    for s in (clean, redone):
+        s.advance(0.3)  # the column is collapsing: particles cross cells every step
+    ids_before = clean.particle_ids.copy()
+    clean.step(0.001)
+    assert not np.array_equal(ids_before, clean.particle_ids)  # the clean step re-sorted rows
+    fail_first_try(monkeypatch)
+    redone.step(0.004)
+    assert redone.retries == 1
+    ia, ib = np.argsort(clean.particle_ids), np.argsort(redone.particle_ids)
+    np.testing.assert_array_equal(clean.positions[ia], redone.positions[ib])
+    np.testing.assert_array_equal(clean.densities[ia], redone.densities[ib])

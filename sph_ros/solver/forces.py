@@ -49,8 +49,9 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
 
     Also stores p_i/ρ_i² and m/ρ_i (what the force pass needs of each neighbour)
     and the neighbours found: row i's first ``neighbour_count[i]`` entries of
-    ``neighbour_list[i*stride:]`` (i itself included). A count above ``stride``
-    means the list overflowed; the caller then grows it and calls again."""
+    ``neighbour_list[i*stride:]`` (i itself included). The append writes every
+    candidate, so the last slot is scratch: a count of ``stride`` or more means the
+    list overflowed; the caller then grows it and calls again."""
     h2 = h * h
     for i in prange(n):
         cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)

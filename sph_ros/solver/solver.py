@@ -98,9 +98,11 @@ class Solver:
     particle each row is.
     """
 
-    def __init__(self, scene):
-        """``scene``: a ``sph_ros.scene.Scene``."""
+    def __init__(self, scene, neighbour_slots=64):
+        """``scene``: a ``sph_ros.scene.Scene``; ``neighbour_slots``: the neighbour-list length
+        per particle to start with (lists grow whenever one is full)."""
         self.scene = scene
+        self._initial_slots = int(neighbour_slots)
         self.dim = scene.dim
         self.grid = neighbours.Grid.over_tank(scene.tank_size, scene.fluid.support_radius)
         self._centre = np.array(scene.tank_size, float) / 2.0
@@ -130,7 +132,7 @@ class Solver:
                 f"{self.scene.max_particles}")
         self.n = 0
         self._capacity = 0
-        self._stride = 64  # neighbour-list slots per particle; grows when a list overflows
+        self._stride = self._initial_slots  # neighbour-list slots per particle; grows when one is full
         self._next_id = 0
         self._ensure_capacity(len(points))
         self._append(points, np.zeros(3))
@@ -220,6 +222,11 @@ class Solver:
     def particle_ids(self):
         """(n,) stable identity of each row (rows are reordered by cell every step)."""
         return self._ids[:self.n]
+
+    @property
+    def neighbour_slots(self):
+        """Neighbour-list slots per particle now (one of them is scratch for the branch-free append)."""
+        return self._stride
 
     @property
     def neighbour_counts(self):
@@ -379,9 +386,9 @@ class Solver:
                                     self._volume, self._neighbour_list, self._stride,
                                     self._neighbour_count)
             most = int(self._neighbour_count[:n].max()) if n else 0
-            if most <= self._stride:
+            if most < self._stride:  # the last slot is the append's scratch: a full list overflowed
                 break
-            self._stride = int(most * 1.25) + 1  # overflowed: grow the lists and search again
+            self._stride = int(most * 1.25) + 2  # grow the lists and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
@@ -448,6 +455,10 @@ class Solver:
             for name in STATE:
                 np.copyto(getattr(self, f"_{name}")[:n], getattr(self, f"_backup_{name}")[:n])
             self._ids[:n] = backup_ids
+            # the failed try re-sorted the rows: lists, volumes and p/ρ² must match the restored
+            # rows again (continuity density and PCISPH read them); an evolved ρ is kept as
+            # restored, a summed one comes out as it was
+            self._sort_and_density(0.0)
             self.retries += 1
             dt /= 4.0
         self._evaluate(0.0)
