@@ -44,10 +44,10 @@ def scene_with_particles(scene_name, particles):
 def force_pass_costs(solver, repeats=5):
     """Seconds of one force pass with all terms, without surface tension, without viscosity
     and without both, on the solver's current state (the pass is re-run, state unchanged)."""
-    out = np.empty_like(solver._accel)
+    out = np.empty((solver.capacity, 3))
 
     def run(visc, st):
-        solver._accelerations(0.0, out, solver._pressure_term, viscosity=visc, surface_tension=st)
+        solver.force_pass(0.0, out, solver.pressure_terms, viscosity=visc, surface_tension=st)
     costs = {}
     for label, visc, st in (("all_terms", True, True), ("no_surface_tension", True, False),
                             ("no_viscosity", False, True), ("pressure_only", False, False)):
@@ -75,10 +75,10 @@ def all_pairs_ratio(scene_name, particles=2000, repeats=3):
                                        kc.viscosity_laplacian, float(solver.dim), fl.viscosity,
                                        fl.surface_tension, fl.surface_threshold,
                                        solver.uses_viscosity, solver.uses_surface_tension,
-                                       solver._forcing_vector(), accel)
+                                       solver.forcing_vector(), accel)
     all_pairs()
     t_all = _best_of(all_pairs, repeats)
-    t_grid = _best_of(lambda: solver._evaluate(0.0), repeats)
+    t_grid = _best_of(lambda: solver.evaluate(0.0), repeats)
     # the same physics both ways: compare particle by particle (rows may be reordered)
     by_id_all, by_id_grid = np.empty_like(accel), np.empty_like(accel)
     by_id_all[ids], by_id_grid[solver.particle_ids] = accel, solver.accelerations

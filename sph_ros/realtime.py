@@ -25,15 +25,32 @@ from .solver import SimulationDiverged
 
 @dataclass(frozen=True)
 class Snapshot:
-    """A copy of the state after an advance (arrays in the solver's units)."""
+    """A copy of the state after an advance and the solver's figures with it, all taken on
+    the solver thread (arrays and figures in the solver's units)."""
 
     positions: np.ndarray
     velocities: np.ndarray
     densities: np.ndarray
     pressures: np.ndarray
-    sim_time: float
-    wall_time: float        # time.time() when taken
-    serial: int             # counts snapshots: a new number means a new state
+    sim_time: float          # s
+    wall_time: float         # time.time() when taken
+    serial: int              # counts snapshots: a new number means a new state
+    dt: float                # s, the last step's Δt
+    steps_redone: int        # steps redone with a smaller Δt since the start or reset
+    dt_min_hits: int         # adaptive steps held at dt_min since the start or reset
+    pressure_solver: str
+    fluid: object            # the FluidParameters in force
+    kinetic_energy: float    # J (2D: J per metre of depth)
+    max_density_error: float   # max |ρ/ρ₀ − 1|
+    mean_density_error: float  # mean |ρ/ρ₀ − 1|
+
+    @classmethod
+    def of(cls, solver, serial):
+        worst, mean = solver.density_error() if solver.n else (0.0, 0.0)
+        return cls(solver.positions.copy(), solver.velocities.copy(), solver.densities.copy(),
+                   solver.pressures.copy(), solver.time, time.time(), serial, solver.last_dt,
+                   solver.retries, solver.dt_floor_hits, solver.pressure_solver, solver.fluid,
+                   solver.kinetic_energy(), worst, mean)
 
 
 class Request:
@@ -64,7 +81,7 @@ class RealtimeLoop:
     def __init__(self, solver, period, on_diverged=None):
         self.solver = solver
         self.period = period
-        self.paused = False
+        self._paused = threading.Event()
         self.on_diverged = on_diverged
         self._requests = queue.SimpleQueue()
         self._stop = threading.Event()
@@ -73,6 +90,18 @@ class RealtimeLoop:
         self._reset_stats()
         self.latest = self._snapshot()
         self._thread = threading.Thread(target=self._run, name="sph_ros-solver", daemon=True)
+
+    @property
+    def paused(self):
+        return self._paused.is_set()
+
+    def set_paused(self, paused):
+        """Pause or resume from any thread; takes effect before the next advance (the one
+        under way, if any, still ends in a snapshot)."""
+        if paused:
+            self._paused.set()
+        else:
+            self._paused.clear()
 
     def start(self):
         self._thread.start()
@@ -101,10 +130,8 @@ class RealtimeLoop:
                        "step_wall": 0.0}
 
     def _snapshot(self):
-        s = self.solver
         self._serial += 1
-        return Snapshot(s.positions.copy(), s.velocities.copy(), s.densities.copy(), s.pressures.copy(),
-                        s.time, time.time(), self._serial)
+        return Snapshot.of(self.solver, self._serial)
 
     def _drain(self):
         changed = False
@@ -131,7 +158,7 @@ class RealtimeLoop:
             try:
                 self.solver.advance(self.period, deadline=t0 + self.period)
             except SimulationDiverged as exc:
-                self.paused = True
+                self.set_paused(True)
                 if self.on_diverged:
                     self.on_diverged(exc)
             t1 = time.perf_counter()

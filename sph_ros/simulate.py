@@ -8,8 +8,7 @@ import argparse
 import sys
 import time
 
-from .scene import available_scenes
-from .solver import Solver
+from .scene import available_scenes, load_solver
 
 
 def main(argv=None):
@@ -19,7 +18,7 @@ def main(argv=None):
     p.add_argument("--report-every", type=float, default=0.5, help="simulated seconds between lines")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    solver = Solver.from_scene(args.scene)
+    solver = load_solver(args.scene)
     print(f"scene {solver.scene.name} ({solver.dim}D): {solver.n} particles, tank {solver.scene.tank_size} m, "
           f"ready in {time.perf_counter() - t0:.1f} s (first run compiles; later runs use the Numba cache)")
     wall0 = time.perf_counter()

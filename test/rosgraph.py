@@ -25,12 +25,13 @@ def executable(name):
     return str(path)
 
 
-def start(name, *ros_args, ignore_sigint=False):
-    """Start an installed executable with --ros-args; output goes to a log file."""
+def start(name, *ros_args, ignore_sigint=False, env=None):
+    """Start an installed executable with --ros-args (``env``: extra environment variables);
+    output goes to a log file."""
     log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
     cmd = [executable(name)] + (["--ros-args", *ros_args] if ros_args else [])
     pre = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ),
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **(env or {})},
                             preexec_fn=pre, start_new_session=True)
     proc.log_path = log.name
     return proc

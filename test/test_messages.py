@@ -5,12 +5,12 @@ from std_msgs.msg import Header
 
 from sph_ros.ros.messages import (check_point_fields, cloud_columns, decode_cloud, point_cloud,
                                   tank_marker)
-from sph_ros.solver import Solver
+from sph_ros.scene import load_solver
 
 
 @pytest.fixture(scope="module")
 def solver():
-    s = Solver.from_scene("dam_break_2d")
+    s = load_solver("dam_break_2d")
     s.advance(0.05)
     return s
 

@@ -79,7 +79,7 @@ def test_mechanical_energy():
 
 
 def test_martin_moyce_data_is_read_whole():
-    from sph_ros.report import martin_moyce
+    from sph_ros.report.cases import martin_moyce
     T, Z = martin_moyce()
     assert len(T) == 15 and (T[0], Z[0]) == (0.832, 1.217) and (T[-1], Z[-1]) == (9.237, 13.970)
     assert (np.diff(T) > 0).all() and (np.diff(Z) > 0).all()

@@ -1,5 +1,7 @@
 """The real tank node over real DDS (localhost, a domain of its own), probed from outside."""
+import math
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -7,11 +9,10 @@ import pytest
 from rosgraph import call, output, spin_until, start, stop, ROOT
 
 
-import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Point, Twist  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
-from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
@@ -32,15 +33,25 @@ class Probe:
         self.node = Node(f"test_probe_{Probe.count}")
         self.clouds = []
         self.diagnostics = []
-        self.node.create_subscription(PointCloud2, "/tank/particles", self.clouds.append, 10)
+        self.last_cloud_at = -math.inf
+        self.node.create_subscription(PointCloud2, "/tank/particles", self._on_cloud, 10)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
         self.push = self.node.create_publisher(Twist, "/tank/push", 10)
         self.vortex = self.node.create_publisher(Point, "/tank/vortex", 10)
         self.droplet = self.node.create_publisher(Point, "/tank/droplet", 10)
         self.set_client = self.node.create_client(SetParameters, "/tank/set_parameters")
         self.get_client = self.node.create_client(GetParameters, "/tank/get_parameters")
+        self.atomic_client = self.node.create_client(SetParametersAtomically, "/tank/set_parameters_atomically")
         self.reset_client = self.node.create_client(Trigger, "/tank/reset")
         self.pause_client = self.node.create_client(SetBool, "/tank/pause")
+
+    def _on_cloud(self, msg):
+        self.clouds.append(msg)
+        self.last_cloud_at = time.monotonic()
+
+    def quiet(self, gap=0.3, timeout=5):
+        """Wait until no cloud has arrived for ``gap`` s (a paused tank has ended its last advance)."""
+        return self.until(lambda: time.monotonic() - self.last_cloud_at > gap, timeout)
 
     def until(self, cond, timeout=20):
         return spin_until(self.node, cond, timeout)
@@ -57,6 +68,11 @@ class Probe:
             type=ParameterType.PARAMETER_DOUBLE, double_value=value))]
         return call(self.node, self.set_client, req).results[0]
 
+    def set_many(self, parameters):
+        """One atomic set of several parameters; its single result."""
+        req = SetParametersAtomically.Request(parameters=parameters)
+        return call(self.node, self.atomic_client, req).result
+
     def get(self, name):
         return call(self.node, self.get_client, GetParameters.Request(names=[name])).values[0].double_value
 
@@ -65,7 +81,7 @@ class Probe:
 
 
 @pytest.fixture(scope="module")
-def tank(ros):
+def tank_node(ros):
     proc = start("tank", "-p", f"scene:={SCENE}", "-p", "point_fields:=[velocity,density]",
                  "-p", "command_timeout:=0.4")
     probe = Probe()
@@ -73,6 +89,21 @@ def tank(ros):
     yield proc, probe
     probe.node.destroy_node()
     assert stop(proc) == 0, output(proc)
+
+
+RESTORED = {"viscosity": 3.5, "surface_tension": 0.0728, "stiffness": 3.0, "rate_hz": 60.0}
+
+
+@pytest.fixture
+def tank(tank_node):
+    """The module's node, handed back to the next test as it started: parameters, pressure
+    solver, running, at the scene's start."""
+    yield tank_node
+    proc, probe = tank_node
+    restore = [double_parameter(k, v) for k, v in RESTORED.items()] + [string_parameter("pressure_solver", "wcsph")]
+    assert probe.set_many(restore).successful
+    probe.pause(False)
+    assert call(probe.node, probe.reset_client, Trigger.Request()).success
 
 
 def com_and_velocity(probe):
@@ -170,57 +201,112 @@ def test_parameters_set_read_back_and_refuse(tank, name):
     assert probe.next_cloud() is not None and np.isfinite(probe.next_cloud()[0]).all()
 
 
-def test_pressure_solver_switches_live(tank):
+def diagnostic_values(probe, timeout=10):
+    """The key-values of the next /diagnostics status from the tank."""
+    probe.diagnostics.clear()
+    assert probe.until(lambda: probe.diagnostics, timeout), "no diagnostics"
+    return {kv.key: kv.value for kv in probe.diagnostics[-1].status[0].values}
+
+
+def wait_for_diagnostic(probe, key, value, timeout=10):
+    """True once a /diagnostics status from the tank reports ``key`` = ``value``."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if diagnostic_values(probe, timeout).get(key) == value:
+            return True
+    return False
+
+
+def string_parameter(name, value):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))
+
+
+def double_parameter(name, value):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+
+
+def test_pressure_solver_switches_live_and_reset_keeps_it(tank):
     proc, probe = tank
-    req = SetParameters.Request()
-    for value, ok in (("pcisph", True), ("sph", False), ("wcsph", True)):
-        req.parameters = [Parameter(name="pressure_solver", value=ParameterValue(
-            type=ParameterType.PARAMETER_STRING, string_value=value))]
-        result = call(probe.node, probe.set_client, req).results[0]
-        assert result.successful == ok, (value, result.reason)
-        p, _ = probe.next_cloud()
-        assert np.isfinite(p).all()
-    assert "pressure_solver must be one of" in result.reason or result.successful
+    refused = probe.set_many([string_parameter("pressure_solver", "sph")])
+    assert not refused.successful and "pressure_solver must be one of" in refused.reason
+    assert probe.set_many([string_parameter("pressure_solver", "pcisph")]).successful
+    # PCISPH from WCSPH's compressed layer may blow up: the node then pauses and says so;
+    # a reset (which keeps pressure_solver) starts it again from rest, under PCISPH
+    assert call(probe.node, probe.reset_client, Trigger.Request()).success
+    assert wait_for_diagnostic(probe, "pressure_solver", "pcisph")
+    p, _ = probe.next_cloud()
+    assert np.isfinite(p).all()
+    assert probe.set_many([string_parameter("pressure_solver", "wcsph")]).successful
+    assert wait_for_diagnostic(probe, "pressure_solver", "wcsph")
+
+
+def test_a_parameter_set_is_taken_or_refused_whole(tank):
+    proc, probe = tank
+    assert probe.set("viscosity", 3.5).successful and probe.set("surface_tension", 0.0728).successful
+    # refused as a whole: nothing of it applies, not even the valid rate_hz before the bad value
+    refused = probe.set_many([double_parameter("rate_hz", 20.0), double_parameter("viscosity", 6.0),
+                              double_parameter("stiffness", -1.0)])
+    assert not refused.successful and "stiffness" in refused.reason
+    assert probe.get("viscosity") == 3.5 and probe.get("rate_hz") == 60.0
+    assert float(diagnostic_values(probe)["new_states_per_s"]) > 40  # still stepping at 60 Hz
+    # taken as a whole: every value of the set reaches the solver, not only the last one
+    assert probe.set_many([string_parameter("pressure_solver", "wcsph"), double_parameter("viscosity", 6.0),
+                           double_parameter("surface_tension", 0.2)]).successful
+    assert wait_for_diagnostic(probe, "viscosity", "6") and wait_for_diagnostic(probe, "surface_tension", "0.2")
+    assert probe.set("viscosity", 3.5).successful and probe.set("surface_tension", 0.0728).successful
+
+
+def test_each_state_is_published_once(tank):
+    proc, probe = tank
+    probe.clouds.clear()
+    assert probe.until(lambda: len(probe.clouds) >= 60, 10)
+    stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in probe.clouds]
+    assert len(set(stamps)) == len(stamps)  # no state sent twice
+    probe.pause(True)
+    assert probe.quiet()  # the advance under way may still end in one state
+    probe.clouds.clear()
+    assert not probe.until(lambda: probe.clouds, 1.0), "a paused tank has no new state to send"
+    probe.pause(False)
+    assert probe.until(lambda: probe.clouds, 5)
 
 
 def test_stiff_and_viscous_stays_stable(tank):
     proc, probe = tank
-    assert probe.set("stiffness", 3000.0).successful and probe.set("viscosity", 100.0).successful
+    refused = probe.set("stiffness", 3000.0)  # far above 10× the current k: the splash is refused
+    assert not refused.successful and "10×" in refused.reason
+    for k in (30.0, 300.0, 3000.0):
+        assert probe.set("stiffness", k).successful
+    assert probe.set("viscosity", 100.0).successful
     for _ in range(20):
         p, _ = probe.next_cloud()
         assert np.isfinite(p).all() and (p[:, :3] <= TANK + 1e-6).all()
-    assert probe.set("stiffness", 3.0).successful and probe.set("viscosity", 3.5).successful
 
 
 def test_bad_commands_change_nothing(tank):
     proc, probe = tank
     assert call(probe.node, probe.reset_client, Trigger.Request()).success
     probe.pause(True)
-    before, _ = probe.next_cloud()
+    assert probe.quiet()  # the advance under way may still end in one state
+    before, _ = decode_cloud(probe.clouds[-1])
+    probe.clouds.clear()
+    refusals = output(proc).count("refused")
     bad_twist = Twist()
     bad_twist.linear.x = float("nan")
     probe.push.publish(bad_twist)
     probe.droplet.publish(Point(x=5.0, y=0.1, z=0.2))            # outside the tank
     probe.droplet.publish(Point(x=0.3, y=float("inf"), z=0.2))
+    probe.droplet.publish(Point(x=0.3, y=0.15, z=0.05))          # into the water
     probe.vortex.publish(Point(x=-1.0, y=0.1, z=0.0))
-    probe.until(lambda: "refused" in output(proc), 10)
-    after, _ = probe.next_cloud()
-    np.testing.assert_array_equal(before, after)                 # paused and untouched
+    assert probe.until(lambda: output(proc).count("refused") >= refusals + 5, 10)  # each its own warning
+    for msg in probe.clouds:  # a refused droplet may re-send the paused state: unchanged
+        np.testing.assert_array_equal(before, decode_cloud(msg)[0])
     probe.pause(False)
-    assert probe.until(lambda: not np.array_equal(probe.next_cloud()[0], before), 10)
+    assert probe.until(lambda: probe.clouds and not np.array_equal(decode_cloud(probe.clouds[-1])[0], before), 10)
     p, _ = probe.next_cloud()
     assert np.isfinite(p).all() and len(p) == len(before)
     log = output(proc)
     assert "push refused: non-finite" in log and "droplet refused" in log and "vortex refused" in log
-
-
-def test_pause_freezes(tank):
-    proc, probe = tank
-    probe.pause(True)
-    a, _ = probe.next_cloud()
-    b, _ = probe.next_cloud()
-    probe.pause(False)
-    np.testing.assert_array_equal(a, b)
+    assert "overlaps the water" in log
 
 
 @pytest.mark.parametrize("sig, ignore_sigint", [(signal.SIGINT, False), (signal.SIGTERM, False),
@@ -234,6 +320,24 @@ def test_signals_exit_cleanly(ros, sig, ignore_sigint):
         probe.node.destroy_node()
     assert stop(proc, sig) == 0, output(proc)
     assert "Traceback" not in output(proc)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_the_first_compile_exits_at_once(ros, tmp_path, sig):
+    """A cold Numba cache takes ~20 s to fill; a stop request meanwhile must not wait for it."""
+    cache = tmp_path / "numba_cache"
+    proc = start("tank", "-p", f"scene:={SCENE}", env={"NUMBA_CACHE_DIR": str(cache)})
+    compiling = lambda: cache.is_dir() and any(p.is_file() for p in cache.rglob("*"))  # noqa: E731
+    deadline = time.monotonic() + 60
+    while not compiling() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)  # polling the cache directory: nothing to spin on before the node exists
+    assert compiling() and proc.poll() is None, output(proc)
+    t0 = time.monotonic()
+    rc = stop(proc, sig)
+    elapsed = time.monotonic() - t0
+    print(f"exit {elapsed:.3f} s after {signal.Signals(sig).name} during the first compile")
+    assert rc == 0 and elapsed < 1.5, (elapsed, output(proc))
+    assert "stopped during start-up" in output(proc) and "solver ready" not in output(proc)
 
 
 def test_use_sim_time_stamps(ros):

@@ -3,16 +3,16 @@ import numba
 import numpy as np
 import pytest
 
-from sph_ros.solver import Solver
+from sph_ros.scene import load_solver
 from sph_ros.solver.pcisph import delta_coefficient
-from test_solver import inside_tank, state_by_id
+from conftest import inside_tank, state_by_id
 
 PCISPH = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
 
 
 @pytest.fixture(scope="module")
 def settled():
-    s = Solver.from_scene("hydrostatic_3d", PCISPH)
+    s = load_solver("hydrostatic_3d", PCISPH)
     s.advance(3.0)
     return s
 
@@ -32,16 +32,16 @@ def test_hydrostatic_compression_below_target(settled):
 def test_pcisph_keeps_what_the_model_compresses(settled):
     """The trade-off the thesis describes: with its k = 3, WCSPH compresses the same tank
     by tens of per cent; PCISPH holds it to the target."""
-    soft = Solver.from_scene("hydrostatic_3d", {"fluid": {"stiffness": 3.0}})
+    soft = load_solver("hydrostatic_3d", {"fluid": {"stiffness": 3.0}})
     soft.advance(1.0)
     assert (soft.densities / soft.fluid.rest_density - 1).max() > 10 * settled.scene.pcisph.density_error_target
 
 
 def test_pressure_conserves_momentum():
     """The corrected pressure accelerations are pairwise antisymmetric: Σ m a_p = 0."""
-    s = Solver.from_scene("dam_break_2d", PCISPH)
+    s = load_solver("dam_break_2d", PCISPH)
     s.advance(0.2)  # the column is falling: pressure holds it up
-    a = s._accel_pressure[:s.n]
+    a = s.pressure_accelerations
     assert s.last_iterations >= 3 and np.abs(a).max() > 1.0  # pressure did act
     assert np.abs(a.sum(0)).max() < 1e-12 * np.abs(a).sum()
 
@@ -51,7 +51,7 @@ def test_parallel_equals_serial():
     out = []
     for t in (1, threads):
         numba.set_num_threads(t)
-        s = Solver.from_scene("dam_break_3d", PCISPH)
+        s = load_solver("dam_break_3d", PCISPH)
         s.advance(0.1)
         out.append(state_by_id(s))
     numba.set_num_threads(threads)
@@ -60,14 +60,14 @@ def test_parallel_equals_serial():
 
 
 def test_delta_scales_as_rest_density_over_mass_squared():
-    s = Solver.from_scene("hydrostatic_3d", PCISPH)
+    s = load_solver("hydrostatic_3d", PCISPH)
     d = delta_coefficient(s.fluid, 3, s.spacing)
     heavy = s.fluid.__class__(**{**s.fluid.__dict__, "rest_density": 2 * s.fluid.rest_density})
     assert d > 0 and delta_coefficient(heavy, 3, s.spacing) == pytest.approx(4 * d)
 
 
 def test_switching_solvers_live():
-    s = Solver.from_scene("dam_break_3d")
+    s = load_solver("dam_break_3d")
     s.advance(0.01)
     s.set_pressure_solver("pcisph")
     s.advance(0.02)

@@ -5,17 +5,26 @@ import time
 import numpy as np
 
 from sph_ros.realtime import RealtimeLoop
-from sph_ros.solver import Solver
+from sph_ros.scene import load_solver
 
 
 class SlowSolver:
     """Stands in for a solver whose advance takes ``cost`` seconds of wall time."""
 
     def __init__(self, cost):
-        self.cost, self.time, self.steps = cost, 0.0, 0
+        real = load_solver("dam_break_2d")  # what a snapshot reads besides the arrays
+        self.fluid, self.pressure_solver = real.fluid, real.pressure_solver
+        self.cost, self.time, self.steps, self.n = cost, 0.0, 0, 1
+        self.last_dt, self.retries, self.dt_floor_hits = 0.0, 0, 0
         self.positions = self.velocities = np.zeros((1, 3))
         self.densities = self.pressures = np.zeros(1)
         self.calls = []
+
+    def kinetic_energy(self):
+        return 0.0
+
+    def density_error(self):
+        return 0.0, 0.0
 
     def advance(self, duration, deadline=None):
         self.calls.append(threading.current_thread().name)
@@ -56,7 +65,7 @@ def test_slow_solver_falls_behind_without_catching_up():
 
 
 def test_requests_run_on_the_solver_thread_in_order():
-    solver = Solver.from_scene("dam_break_2d")
+    solver = load_solver("dam_break_2d")
     n0 = solver.n
     loop = RealtimeLoop(solver, 1 / 60)
     loop.start()
@@ -76,13 +85,14 @@ def test_requests_run_on_the_solver_thread_in_order():
 
 
 def test_pause_freezes_the_snapshot():
-    loop = RealtimeLoop(Solver.from_scene("dam_break_2d"), 1 / 60)
+    loop = RealtimeLoop(load_solver("dam_break_2d"), 1 / 60)
     loop.start()
     try:
-        loop.submit(lambda s: setattr(loop, "paused", True), changes_state=False).wait(10)
+        loop.set_paused(True)
+        loop.submit(lambda s: None, changes_state=False).wait(10)  # the advance under way has ended
         frozen = loop.latest
         assert not wait_until(lambda: loop.latest.serial != frozen.serial, timeout=0.3)
-        loop.submit(lambda s: setattr(loop, "paused", False), changes_state=False).wait(10)
+        loop.set_paused(False)
         assert wait_until(lambda: loop.latest.sim_time > frozen.sim_time)
     finally:
         loop.stop()

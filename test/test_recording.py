@@ -2,6 +2,7 @@
 import os
 import signal
 import subprocess
+import threading
 import time
 
 import numpy as np
@@ -11,7 +12,7 @@ import yaml
 from rosgraph import ROOT, executable, output, spin_until, start, stop
 
 
-import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Point, Twist  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -24,6 +25,7 @@ from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 from sph_ros.recording.bag import Bag, BagError, BagWriter, Qos, recover  # noqa: E402
 from sph_ros.ros.messages import decode_cloud  # noqa: E402
+from sph_ros.ros.recorder import Recorder  # noqa: E402
 
 SCENE = str(ROOT / "test" / "scenes" / "calm_tank.yaml")
 RERUN = str(ROOT / ".venv" / "bin" / "rerun")
@@ -180,7 +182,6 @@ def recorded(ros, tmp_path_factory):
     assert spin_until(probe.node, future.done, 10) and future.result().results[0].successful
     assert spin_until(probe.node, lambda: len(probe.clouds) > 150, 60)
     rc = stop(proc)
-    spin_until(probe.node, lambda: False, 0.2)
     probe.node.destroy_node()
     assert rc == 0, output(proc)
     return bag, rrd, probe.clouds, output(proc)
@@ -217,11 +218,11 @@ def test_bag_passes_rerun_mcap_check_and_acceptance(recorded):
     bag, rrd, _, _ = recorded
     check = run_cli("mcap", "check", str(bag))
     assert check.returncode == 0, check.stdout + check.stderr
-    probe = subprocess.run([str(ROOT / ".venv" / "bin" / "python"),
-                            str(ROOT.parent / "shared" / "acceptance" / "bag_check.py"), str(bag), str(rrd), RERUN],
+    acceptance = ROOT.parent / "shared" / "acceptance" / "bag_check.py"
+    if not acceptance.is_file():
+        pytest.skip(f"the shared acceptance probe is not beside this checkout ({acceptance})")
+    probe = subprocess.run([str(ROOT / ".venv" / "bin" / "python"), str(acceptance), str(bag), str(rrd), RERUN],
                            capture_output=True, text=True, timeout=300)
-    if "No such file" in probe.stderr:
-        pytest.skip("the shared acceptance probe is not beside this checkout")
     assert probe.returncode == 0, probe.stdout + probe.stderr
 
 
@@ -303,3 +304,74 @@ def test_full_disk_keeps_the_node_running(ros):
         probe.node.destroy_node()
         assert stop(proc) == 0, output(proc)
     assert "Traceback" not in output(proc)
+
+
+def test_two_tanks_in_namespaces_record_their_own_bags(ros, tmp_path):
+    """Remapped names reach the bag and the diagnostics: two tanks on one graph do not collide."""
+    spaces = ("robot1", "robot2")
+    procs = {ns: start("tank", "-r", f"__ns:=/{ns}", "-p", f"scene:={SCENE}",
+                       "-p", f"mcap_path:={tmp_path / ns}.mcap") for ns in spaces}
+    node = Node("two_tanks_probe")
+    clouds = {ns: [] for ns in spaces}
+    names = set()
+    for ns in spaces:
+        node.create_subscription(PointCloud2, f"/{ns}/tank/particles", clouds[ns].append, 10)
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: names.update(st.name for st in m.status), 10)
+    push = node.create_publisher(Twist, "/robot1/tank/push", 10)
+    try:
+        assert spin_until(node, lambda: all(len(c) > 20 for c in clouds.values()), 120), \
+            output(procs["robot1"]) + output(procs["robot2"])
+        m = Twist()
+        m.linear.x = 2.0
+        push.publish(m)
+        assert spin_until(node, lambda: {"sph_ros: /robot1/tank", "sph_ros: /robot2/tank"} <= names, 10), names
+        seen = len(clouds["robot1"])  # the push is recorded on receipt: give it 30 states to arrive
+        assert spin_until(node, lambda: len(clouds["robot1"]) > seen + 30, 10)
+    finally:
+        node.destroy_node()
+        codes = {ns: stop(p) for ns, p in procs.items()}
+    assert codes == {"robot1": 0, "robot2": 0}
+    for ns in spaces:
+        bag = Bag(tmp_path / f"{ns}.mcap")
+        assert {f"/{ns}/tank/particles", f"/{ns}/tank/push", f"/{ns}/tank/tank_marker"} <= set(bag.topics)
+        assert not any(t.startswith("/tank/") for t in bag.topics), sorted(bag.topics)
+        assert len(rosbags_messages(tmp_path / f"{ns}.mcap", "sensor_msgs/msg/PointCloud2")) > 10
+    assert [m.linear.x for _, _, m in rosbags_messages(tmp_path / "robot1.mcap", "geometry_msgs/msg/Twist")] == [2.0]
+    assert rosbags_messages(tmp_path / "robot2.mcap", "geometry_msgs/msg/Twist") == []
+
+
+class ListLogger:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, text):
+        self.lines.append(("info", text))
+
+    warning = error = info
+
+
+def test_recorder_closes_the_bag_on_its_own_thread(tmp_path, monkeypatch):
+    """When close() stops waiting for a slow disk, the bag is still closed by the one thread
+    that writes it (never under a write in progress) and stays readable."""
+    closed_on = []
+    write, close = BagWriter.write, BagWriter.close
+
+    def slow_write(self, *args):
+        time.sleep(0.01)
+        return write(self, *args)
+
+    def noted_close(self):
+        closed_on.append(threading.current_thread().name)
+        return close(self)
+    monkeypatch.setattr(BagWriter, "write", slow_write)
+    monkeypatch.setattr(BagWriter, "close", noted_close)
+    path = tmp_path / "slow.mcap"
+    recorder = Recorder(ListLogger(), mcap_path=str(path))
+    recorder.add_topic("/tank/push", "geometry_msgs/msg/Twist")
+    for _ in range(200):  # two seconds of writing
+        recorder.message("/tank/push", serialize_message(Twist()))
+    recorder.close(timeout=0.3)
+    assert closed_on == ["sph_ros-recorder"]
+    assert recorder.dropped > 100  # what was still queued is dropped, and counted
+    assert 0 < len(mcap_messages(path, "geometry_msgs/msg/Twist")) < 100

@@ -4,21 +4,11 @@ import numpy as np
 import pytest
 
 from sph_ros import metrics
-from sph_ros.scene import load_scene
+from sph_ros.scene import load_scene, load_solver
 from sph_ros.solver import ParticleCapacityError, SimulationDiverged, Solver
 from sph_ros.solver import solver as solver_module
 
-G = 9.82
-
-
-def inside_tank(s):
-    size = np.array(s.scene.tank_size)
-    return bool(((s.positions >= 0) & (s.positions <= size)).all())
-
-
-def state_by_id(s):
-    order = np.argsort(s.particle_ids)
-    return s.positions[order].copy(), s.velocities[order].copy()
+from conftest import inside_tank, state_by_id
 
 
 def test_parallel_equals_serial():
@@ -27,7 +17,7 @@ def test_parallel_equals_serial():
     results = []
     for t in (1, threads):
         numba.set_num_threads(t)
-        s = Solver.from_scene("dam_break_3d")
+        s = load_solver("dam_break_3d")
         s.advance(0.1)
         results.append(state_by_id(s))
     numba.set_num_threads(threads)
@@ -40,12 +30,12 @@ def test_internal_forces_conserve_momentum(dim):
     """Pressure (4.19) and viscosity (4.26) are pairwise antisymmetric: Σ m a = 0
     without gravity, walls and surface tension (which, in the colour-field form, is not)."""
     name = "dam_break_3d" if dim == 3 else "dam_break_2d"
-    s = Solver.from_scene(name, {"fluid": {"gravity": [0.0] * dim, "surface_tension": 0.0}})
+    s = load_solver(name, {"fluid": {"gravity": [0.0] * dim, "surface_tension": 0.0}})
     rng = np.random.default_rng(0)
-    s._position[:s.n] += rng.normal(0, 0.2 * s.spacing, (s.n, 3)) * ([1, dim == 3, 1])
-    s._position[:s.n] = np.clip(s._position[:s.n], 0, s.scene.tank_size)
-    s._velocity[:s.n] = rng.normal(0, 0.5, (s.n, 3)) * ([1, dim == 3, 1])
-    s._evaluate(0.0)
+    plane = [1, dim == 3, 1]
+    s.set_state(positions=np.clip(s.positions + rng.normal(0, 0.2 * s.spacing, (s.n, 3)) * plane,
+                                  0, s.scene.tank_size),
+                velocities=rng.normal(0, 0.5, (s.n, 3)) * plane)
     total = s.accelerations.sum(0) * s.fluid.particle_mass
     scale = np.abs(s.accelerations).sum() * s.fluid.particle_mass
     assert np.abs(total).max() < 1e-12 * scale
@@ -56,7 +46,7 @@ def colliding_blocks_energy(density, stiffness=300.0, duration=0.3):
     blocks thrown at each other at 2 m/s collide and splash in zero gravity, in a tank so
     large that no particle reaches a wall: no viscosity, σ, walls or forcing act, so an
     exact pressure force conserves this energy. p ≥ 0, so the blocks start unstressed."""
-    s = Solver.from_scene("dam_break_2d", {
+    s = load_solver("dam_break_2d", {
         "tank": {"size": [3.6, 4.0]},
         "fluid_blocks": [{"min": [1.3, 1.85], "max": [1.7, 2.15]}, {"min": [1.9, 1.85], "max": [2.3, 2.15]}],
         "fluid": {"stiffness": stiffness, "viscosity": 0.0, "surface_tension": 0.0, "gravity": [0.0, 0.0]},
@@ -96,7 +86,7 @@ def test_clamped_pressure_leaves_a_free_block_at_rest(negative_pressure):
     """A block at rest in zero gravity, without σ: its inside sums to ρ₀ but its surface falls short, so
     model.md's p = k(ρ − ρ₀) < 0 pulls the surface in and sets the block moving; with
     p ≥ 0 nothing acts and it stays at rest."""
-    s = Solver.from_scene("dam_break_2d", {
+    s = load_solver("dam_break_2d", {
         "fluid_blocks": [{"min": [0.6, 0.2], "max": [1.0, 0.6]}],
         "fluid": {"stiffness": 300.0, "surface_tension": 0.0, "gravity": [0.0, 0.0]},
         "negative_pressure": negative_pressure})
@@ -108,7 +98,7 @@ def test_clamped_pressure_leaves_a_free_block_at_rest(negative_pressure):
 
 @pytest.fixture(scope="module")
 def settled_tank():
-    s = Solver.from_scene("hydrostatic_3d")
+    s = load_solver("hydrostatic_3d")
     s.advance(2.5)
     samples = []
     for _ in range(10):
@@ -132,9 +122,9 @@ def test_hydrostatic_pressure_profile(settled_tank):
     s, samples = settled_tank
     for x, p in samples:
         worst, mean, bottom = metrics.hydrostatic_profile(x, p, s.scene.tank_size, s.fluid.particle_mass,
-                                                          G, s.spacing)
+                                                          -s.fluid.gravity[2], s.spacing)
         assert worst < 0.10 and mean < 0.06
-        assert bottom == pytest.approx(s.fluid.rest_density * G * 0.188, rel=0.15)  # ≈ ρ₀ g H
+        assert bottom == pytest.approx(-s.fluid.rest_density * s.fluid.gravity[2] * 0.188, rel=0.15)  # ≈ ρ₀ g H
 
 
 def test_hydrostatic_settles(settled_tank):
@@ -149,7 +139,7 @@ def test_hydrostatic_settles(settled_tank):
 
 def test_drop_stays_finite_and_inside():
     """The thesis's instability case: no NaN, no particle out, nothing left at the lid."""
-    s = Solver.from_scene("drop_3d")
+    s = load_solver("drop_3d")
     for _ in range(15):
         s.advance(0.1)
         assert np.isfinite(s.positions).all() and np.isfinite(s.velocities).all()
@@ -161,7 +151,7 @@ def test_drop_stays_finite_and_inside():
 def test_particles_thrown_at_the_lid_fall_back():
     """The seed's defect "particles stay at the top": throw the water at the lid, then
     let gravity act; within a second nothing may remain near the lid."""
-    s = Solver.from_scene("dam_break_3d")
+    s = load_solver("dam_break_3d")
     s.set_body_acceleration((0.0, 0.0, 60.0))
     s.advance(0.3)
     lid = s.scene.tank_size[2]
@@ -173,19 +163,19 @@ def test_particles_thrown_at_the_lid_fall_back():
 
 
 def test_push_moves_centre_of_mass():
-    s = Solver.from_scene("dam_break_2d")
+    s = load_solver("dam_break_2d")
     x0 = s.positions[:, 0].mean()
     s.set_body_acceleration((-5.0, 0.0, 0.0))  # against the wall: the column must lean back
     s.advance(0.2)
-    assert s.positions[:, 0].mean() < Solver.from_scene("dam_break_2d").positions[:, 0].mean() + 0.0
-    s2 = Solver.from_scene("dam_break_2d")
+    assert s.positions[:, 0].mean() < load_solver("dam_break_2d").positions[:, 0].mean() + 0.0
+    s2 = load_solver("dam_break_2d")
     s2.set_body_acceleration((5.0, 0.0, 0.0))
     s2.advance(0.2)
     assert s2.positions[:, 0].mean() - x0 > s.positions[:, 0].mean() - x0 + 0.01
 
 
 def test_vortex_spins_the_fluid():
-    s = Solver.from_scene("hydrostatic_3d", {"fluid": {"viscosity": 3.5}})
+    s = load_solver("hydrostatic_3d", {"fluid": {"viscosity": 3.5}})
     c = np.array(s.scene.tank_size[:2]) / 2
     s.set_vortex(c[0], c[1], 0.15, 5.0)
     s.advance(0.3)
@@ -197,11 +187,13 @@ def test_vortex_spins_the_fluid():
 
 
 def test_droplet_growth_and_cap():
-    s = Solver.from_scene("dam_break_3d", {"max_particles": 7000})
+    s = load_solver("dam_break_3d", {"max_particles": 5200})
     n0, capacity0 = s.n, s.capacity
-    centre = (0.8, 0.25, 0.5)
+    # droplets side by side in the empty part of the tank, 0.12 m apart: none overlaps another
+    centres = [(x, y, z) for x in np.arange(0.52, 1.15, 0.12) for y in np.arange(0.06, 0.45, 0.12)
+               for z in np.arange(0.06, 0.65, 0.12)]
     reallocations, added = 0, 0
-    while True:
+    for centre in centres:
         capacity = s.capacity
         try:
             added += s.add_droplet(centre, 0.04)
@@ -209,7 +201,9 @@ def test_droplet_growth_and_cap():
             assert "max_particles" in str(err)
             break
         reallocations += s.capacity != capacity
-    assert s.n == n0 + added and s.n <= 7000
+    else:
+        raise AssertionError("the cap was never reached")
+    assert s.n == n0 + added and s.n <= 5200
     assert s.capacity > capacity0 and reallocations <= 4  # amortised: few, growing chunks
     before = s.positions.copy()
     with pytest.raises(ParticleCapacityError):
@@ -222,7 +216,7 @@ def test_droplet_growth_and_cap():
 @pytest.mark.parametrize("centre, radius", [((1.19, 0.25, 0.4), 0.04), ((0.5, 0.25, -0.1), 0.02),
                                             ((np.nan, 0.2, 0.3), 0.03), ((0.5, 0.25, 0.4), -1.0)])
 def test_bad_droplet_refused(centre, radius):
-    s = Solver.from_scene("dam_break_3d")
+    s = load_solver("dam_break_3d")
     n = s.n
     with pytest.raises(ValueError):
         s.add_droplet(centre, radius)
@@ -234,7 +228,7 @@ def test_bad_droplet_refused(centre, radius):
     ("surface_tension", 1e9, "outside"), ("particle_mass", 1.0, "cannot change"),
     ("viscositty", 1.0, "unknown")])
 def test_bad_live_parameter_refused(name, value, words):
-    s = Solver.from_scene("dam_break_3d")
+    s = load_solver("dam_break_3d")
     before = s.fluid
     with pytest.raises(ValueError, match=words):
         s.set_parameters(**{name: value})
@@ -242,10 +236,12 @@ def test_bad_live_parameter_refused(name, value, words):
 
 
 def test_stiffer_fluid_adapts_time_step():
-    s = Solver.from_scene("dam_break_3d")
+    s = load_solver("dam_break_3d")
     s.advance(0.05)
     dt_soft = s.last_dt
-    s.set_parameters(stiffness=3000.0, viscosity=350.0)
+    for k in (30.0, 300.0, 3000.0):  # at most 10× per live change
+        s.set_parameters(stiffness=k)
+    s.set_parameters(viscosity=350.0)
     s.advance(0.02)
     cfl = 0.4 * s.fluid.support_radius / np.sqrt(3000.0)  # λ h / c with c = √k
     assert s.last_dt <= cfl and s.last_dt < dt_soft
@@ -254,7 +250,7 @@ def test_stiffer_fluid_adapts_time_step():
 
 def test_non_finite_step_is_redone_smaller(monkeypatch):
     """A step whose state turns non-finite is undone and redone with Δt/4."""
-    s = Solver.from_scene("dam_break_3d", {"time_step": {"mode": "fixed", "dt": 0.008}})
+    s = load_solver("dam_break_3d", {"time_step": {"mode": "fixed", "dt": 0.008}})
     real = solver_module.integration.motion_extremes
     calls = []
 
@@ -274,7 +270,7 @@ def test_redone_step_restores_evolved_density(monkeypatch):
     """With the continuity equation density is state: a redone step starts again from the
     step's own densities, so it ends exactly where a clean step of Δt/4 ends."""
     over = {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 300.0}}
-    clean, redone = Solver.from_scene("dam_break_2d", over), Solver.from_scene("dam_break_2d", over)
+    clean, redone = load_solver("dam_break_2d", over), load_solver("dam_break_2d", over)
     for s in (clean, redone):
         s.advance(0.05)
     clean.step(0.0002)
@@ -294,7 +290,7 @@ def test_redone_step_restores_evolved_density(monkeypatch):
 
 
 def test_divergence_raises_and_keeps_last_finite_state(monkeypatch):
-    s = Solver.from_scene("dam_break_3d")
+    s = load_solver("dam_break_3d")
     before = state_by_id(s)
     monkeypatch.setattr(solver_module.integration, "motion_extremes", lambda v, a, n: (0.0, 0.0, 1))
     with pytest.raises(SimulationDiverged, match="non-finite"):
@@ -306,7 +302,7 @@ def test_divergence_raises_and_keeps_last_finite_state(monkeypatch):
 def test_far_too_large_fixed_step_stays_finite_and_inside():
     """k = 10⁶ at a fixed Δt = 0.01 s (300× the CFL limit): garbage physics, but the
     wall clamp and the checks keep every value finite and every particle inside."""
-    s = Solver.from_scene("hydrostatic_3d", {"fluid": {"stiffness": 1e6},
+    s = load_solver("hydrostatic_3d", {"fluid": {"stiffness": 1e6},
                                              "time_step": {"mode": "fixed", "dt": 0.01}})
     for _ in range(100):
         s.step()
@@ -314,7 +310,7 @@ def test_far_too_large_fixed_step_stays_finite_and_inside():
 
 
 def test_terms_are_skipped_when_unused():
-    s = Solver.from_scene("hydrostatic_3d")  # scene disables surface tension
+    s = load_solver("hydrostatic_3d")  # scene disables surface tension
     assert not s.uses_surface_tension and s.uses_viscosity
     with pytest.raises(ValueError, match="disables surface tension"):
         s.set_parameters(surface_tension=0.07)
@@ -323,7 +319,7 @@ def test_terms_are_skipped_when_unused():
 
 
 def test_advance_lands_on_the_requested_time():
-    s = Solver.from_scene("dam_break_2d")
+    s = load_solver("dam_break_2d")
     steps = s.advance(1 / 60)
     assert s.time == pytest.approx(1 / 60, abs=1e-15) and steps == s.last_substeps >= 1
     assert load_scene("dam_break_2d").dim == 2 and np.all(s.positions[:, 1] == 0.0)
@@ -332,7 +328,7 @@ def test_advance_lands_on_the_requested_time():
 def test_exactly_full_neighbour_list_keeps_every_neighbour():
     """A list with exactly as many slots as neighbours must not lose the last one to a later
     candidate (the branch-free append writes every candidate somewhere)."""
-    wide = Solver.from_scene("dam_break_3d")
+    wide = load_solver("dam_break_3d")
     entries = int(wide.neighbour_counts.max()) + 1  # the list holds the particle itself too
     tight = Solver(load_scene("dam_break_3d"), neighbour_slots=entries)
     np.testing.assert_array_equal(tight.densities, wide.densities)
@@ -358,15 +354,98 @@ def test_redone_step_after_particles_changed_cells(monkeypatch, overrides):
     """The failed try re-sorted the particles; the redone step must not read that try's
     neighbour lists against rows restored to the old order: it ends exactly where a clean
     step of Δt/4 ends."""
-    clean, redone = (Solver.from_scene("dam_break_2d", overrides) for _ in range(2))
+    clean, redone = (load_solver("dam_break_2d", overrides) for _ in range(2))
     for s in (clean, redone):
         s.advance(0.3)  # the column is collapsing: particles cross cells every step
     ids_before = clean.particle_ids.copy()
     clean.step(0.001)
     assert not np.array_equal(ids_before, clean.particle_ids)  # the clean step re-sorted rows
+    retries = redone.retries  # PCISPH redoes steps of its own in this collapse
     fail_first_try(monkeypatch)
     redone.step(0.004)
-    assert redone.retries == 1
+    assert redone.retries == retries + 1
     ia, ib = np.argsort(clean.particle_ids), np.argsort(redone.particle_ids)
     np.testing.assert_array_equal(clean.positions[ia], redone.positions[ib])
     np.testing.assert_array_equal(clean.densities[ia], redone.densities[ib])
+
+
+@pytest.mark.parametrize("dt, words", [(-0.01, "positive"), (0.0, "positive"), (float("nan"), "finite"),
+                                       (1.0, "largest")])
+def test_bad_time_step_refused(dt, words):
+    s = load_solver("dam_break_2d")
+    before = state_by_id(s)
+    with pytest.raises(ValueError, match=words):
+        s.step(dt)
+    assert s.time == 0.0 and s.steps == 0
+    np.testing.assert_array_equal(before[0], state_by_id(s)[0])
+
+
+@pytest.mark.parametrize("force", [
+    lambda s: s.set_body_acceleration((1e12, 0.0, 0.0)),
+    lambda s: s.set_body_acceleration((0.0, 0.0, 0.0), swirl=1e12),
+    lambda s: s.set_vortex(0.6, 0.25, 0.1, 1e12)], ids=["linear", "swirl", "vortex"])
+def test_forcing_is_bounded(force):
+    s = load_solver("dam_break_3d")
+    before = (s.forcing.body_acceleration, s.forcing.swirl, s.forcing.vortex_strength)
+    with pytest.raises(ValueError, match="within"):
+        force(s)
+    assert (s.forcing.body_acceleration, s.forcing.swirl, s.forcing.vortex_strength) == before
+
+
+def test_forcing_change_shortens_the_next_step():
+    """The force limit 0.25 √(h/|a|max) must see a new push before the next step, not after."""
+    s = load_solver("dam_break_3d")
+    s.advance(0.02)
+    calm = s.stable_time_step()
+    s.set_body_acceleration((900.0, 0.0, 0.0))
+    assert s.stable_time_step() <= 0.25 * np.sqrt(s.fluid.support_radius / 900.0) < calm
+
+
+@pytest.mark.parametrize("scene, centre, radius, words", [
+    ("dam_break_3d", (0.8, 0.25, 0.4), 0.01, "smaller than the particle spacing"),
+    ("dam_break_3d", (0.8, 0.25, 0.4), 0.0, "radius must be positive"),
+    ("dam_break_3d", (0.2, 0.25, 0.25), 0.04, "overlaps the water"),
+    ("dam_break_2d", (0.8, 0.3, 0.4), 0.04, "y = 0"),
+    ("full_tank_2d", (0.3, 0.0, 0.3), 0.04, "holds at most")])
+def test_droplet_refused_with_its_reason(scene, centre, radius, words):
+    if scene == "full_tank_2d":
+        s = load_solver("dam_break_2d", {"tank": {"size": [0.6, 0.6]},
+                                               "fluid_blocks": [{"min": [0.0, 0.0], "max": [0.6, 0.6]}]})
+    else:
+        s = load_solver(scene)
+    n = s.n
+    with pytest.raises(ValueError, match=words):
+        s.add_droplet(centre, radius)
+    assert s.n == n
+
+
+def test_finite_blow_up_is_caught():
+    """A state that stays finite but is no longer a fluid (a particle at 10⁹ m/s) is not kept:
+    the step is redone smaller and then reported, as a non-finite one is."""
+    s = load_solver("dam_break_2d")
+    s.velocities[0, 0] = 1e9
+    with pytest.raises(SimulationDiverged, match="support radii"):
+        s.step()
+
+
+def test_finite_density_blow_up_is_caught():
+    over = {"density": "continuity", "negative_pressure": False}
+    s = load_solver("dam_break_2d", over)
+    s.densities[0] = 100.0 * s.fluid.rest_density  # evolved density is state: it stays
+    with pytest.raises(SimulationDiverged, match="density"):
+        s.step()
+
+
+def test_large_live_stiffness_jump_refused():
+    """Raising k on a compressed fluid releases the stored compression at once; more than
+    10× in one change is refused, a change in steps or a reset with the new k is not."""
+    s = load_solver("dam_break_3d")
+    s.advance(0.2)
+    with pytest.raises(ValueError, match="10×"):
+        s.set_parameters(stiffness=1e6)
+    assert s.fluid.stiffness == 3.0
+    s.set_parameters(stiffness=30.0)
+    s.set_parameters(stiffness=300.0)
+    s.set_parameters(stiffness=1.0)  # lowering is always allowed
+    s.reset(stiffness=1e6)  # a fresh state at rest stores nothing
+    assert s.fluid.stiffness == 1e6 and s.time == 0.0

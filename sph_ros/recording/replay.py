@@ -13,6 +13,7 @@ import argparse
 import sys
 import time
 
+from ..signals import install_stop_handlers
 from .bag import Bag, BagError
 
 
@@ -136,7 +137,6 @@ def republish(bag, rate=1.0, loop=False, topics=None, start_offset=0.0, stop=Non
 
 
 def main(argv=None):
-    from ..ros import install_stop_handlers
     stop = install_stop_handlers()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="a rosbag2 .mcap file")

@@ -31,12 +31,14 @@ def blueprint():
         rrb.Horizontal(
             rrb.Spatial3DView(name="tank", origin="/tank"),
             rrb.Vertical(
+                # one quantity (one scale) per plot; the density errors share theirs
                 rrb.TimeSeriesView(name="real-time factor", origin="/metrics/realtime_factor"),
-                rrb.TimeSeriesView(name="density error", contents=["/metrics/max_density_error",
-                                                                   "/metrics/mean_density_error"]),
-                rrb.TimeSeriesView(name="Δt and substeps", contents=["/metrics/dt_s", "/metrics/substeps"]),
-                rrb.TimeSeriesView(name="energy and count", contents=["/metrics/kinetic_energy_j",
-                                                                      "/metrics/particles"]),
+                rrb.TimeSeriesView(name="density error |ρ/ρ₀ − 1|",
+                                   contents=["/metrics/max_density_error", "/metrics/mean_density_error"]),
+                rrb.TimeSeriesView(name="Δt (s)", origin="/metrics/dt_s"),
+                rrb.TimeSeriesView(name="substeps per period", origin="/metrics/substeps"),
+                rrb.TimeSeriesView(name="kinetic energy (J)", origin="/metrics/kinetic_energy_j"),
+                rrb.TimeSeriesView(name="particles", origin="/metrics/particles"),
                 rrb.TextLogView(name="commands", origin="/events"),
             ),
             column_shares=[3, 2],

@@ -42,6 +42,7 @@ class Recorder:
             except Exception as exc:  # any SDK or I/O failure: the node runs on without Rerun
                 self._report("rerun", f"Rerun logging off: {exc}")
         self._queue = queue.Queue(QUEUE_SIZE)
+        self._abandon = threading.Event()  # close() gave up waiting: close without writing the rest
         self._thread = threading.Thread(target=self._run, name="sph_ros-recorder", daemon=True)
         self._thread.start()
 
@@ -84,10 +85,14 @@ class Recorder:
 
     # ------------------------------------------------------------------ work
     def _run(self):
+        """Write what is queued until ``None``; then close both files here, on the one thread
+        that writes them, so a close never races a write."""
         while True:
             item = self._queue.get()
             if item is None:
-                return
+                break
+            if self._abandon.is_set():
+                continue
             kind = item[0]
             if kind in ("topic", "bag") and self.bag is not None:
                 if kind == "topic":
@@ -105,6 +110,7 @@ class Recorder:
                 except Exception as exc:  # an SDK or sink failure stops Rerun logging only
                     self._report("rerun", f"Rerun logging stopped: {exc}")
                     self.rerun = None
+        self._close_files()
 
     def _rerun(self, item):
         kind = item[0]
@@ -118,10 +124,7 @@ class Recorder:
         elif kind == "event":
             self.rerun.log_event(*item[1:])
 
-    def close(self):
-        """Write out what is queued, then close the bag (metadata, summary) and Rerun."""
-        self._queue.put(None)
-        self._thread.join(30)
+    def _close_files(self):
         if self.bag is not None:
             self.bag.close()
             if self.bag.error:
@@ -130,3 +133,15 @@ class Recorder:
                 self.log.info(f"MCAP closed: {self.bag.path} ({self.bag.message_count} messages)")
         if self.rerun is not None:
             self.rerun.close()
+
+    def close(self, timeout=30.0):
+        """Write out what is queued (up to ``timeout`` s; then drop the rest, counted), then
+        close the bag (metadata, summary) and Rerun, on the recorder thread."""
+        self._queue.put(None)
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            self.dropped += self._queue.qsize()
+            self.log.warning(f"recorder still writing after {timeout:g} s: dropping the "
+                             f"{self._queue.qsize()} queued items and closing")
+            self._abandon.set()
+            self._thread.join()

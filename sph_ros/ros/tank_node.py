@@ -1,9 +1,12 @@
 """The ``tank`` node: steps the solver at a fixed rate and publishes the water.
 
 Thin by design: timing, messages, parameters and validation live here; the
-physics is ``sph_ros.solver``. Topics (relative to the node, so ``/tank/...``):
+physics is ``sph_ros.solver``. Data flows one way: the solver thread leaves a
+``Snapshot`` (state and figures), and everything this node publishes, records
+and reports comes from snapshots. Topics (relative to the node, so
+``/tank/...`` by default, remappable):
 
-- ``~/particles`` sensor_msgs/PointCloud2 (x, y, z and the selected fields)
+- ``~/particles`` sensor_msgs/PointCloud2 (x, y, z and the selected fields), one per new state
 - ``~/tank_marker`` visualization_msgs/Marker, transient local
 - ``/diagnostics`` diagnostic_msgs/DiagnosticArray, about once a second
 - ``~/push`` geometry_msgs/Twist: linear = body acceleration (m/s²), angular.z =
@@ -15,16 +18,20 @@ physics is ``sph_ros.solver``. Topics (relative to the node, so ``/tank/...``):
 from __future__ import annotations
 
 import math
+import os
+import re
+import sys
+import threading
 import time
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, Twist
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterEvent, ParameterType, SetParametersResult)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.serialization import serialize_message
@@ -35,17 +42,23 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from ..realtime import RealtimeLoop
-from ..scene import PRESSURE_SOLVERS, load_scene
-from ..solver import FLUID_PARAMETERS, ParticleCapacityError, Solver
 from ..recording.bag import Qos
+from ..scene import PRESSURE_SOLVERS, load_scene
+from ..solver import FLUID_PARAMETERS, Solver
+from ..solver.solver import check_fluid_change
 from . import messages
 from .recorder import Recorder
 
 LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
-WARN_PERIOD_S = 2.0
+WARN_PERIOD_S = 2.0      # rate limit of the warnings about refused commands
+SERVICE_TIMEOUT_S = 10.0  # how long ~/reset waits for the solver thread
 # string parameters and the values they accept
 CHOICES = {"qos": ("reliable", "best_effort"), "pressure_solver": PRESSURE_SOLVERS,
-           "mcap_compression": ("zstd", "lz4", "none"), "rerun_colour_field": ("speed", "density", "pressure")}  # rate limit of the warnings about refused commands
+           "mcap_compression": ("zstd", "lz4", "none"), "rerun_colour_field": ("speed", "density", "pressure")}
+
+
+class StartupInterrupted(Exception):
+    """SIGINT or SIGTERM arrived while the solver was being compiled."""
 
 
 def _float_descriptor(description, low, high, read_only=False):
@@ -54,71 +67,95 @@ def _float_descriptor(description, low, high, read_only=False):
                                floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
 
 
+def ready_solver(scene, stop):
+    """A ``Solver`` on ``scene`` with every kernel of its first step compiled (or loaded from
+    Numba's cache), built on a thread of its own so that ``stop`` (the signal list) is
+    answered within 50 ms meanwhile; raises StartupInterrupted then. The caller resets it."""
+    done, out = threading.Event(), []
+
+    def work():
+        try:
+            solver = Solver(scene)  # the first evaluation compiles most kernels
+            solver.step()           # and the first step the rest
+            out.append(solver)
+        except BaseException as exc:  # handed to the waiting thread
+            out.append(exc)
+        finally:
+            done.set()
+    threading.Thread(target=work, name="sph_ros-warm-up", daemon=True).start()
+    while not done.wait(0.05):
+        if stop:
+            raise StartupInterrupted()
+    if isinstance(out[0], BaseException):
+        raise out[0]
+    return out[0]
+
+
 class TankNode(Node):
     """Water in a tank on the ROS graph.
 
     The solver runs in a ``RealtimeLoop`` thread; this node's callbacks only
-    validate, hand work to that thread, and publish its latest snapshot at
-    ``rate_hz`` whether or not the solver keeps up."""
+    validate, hand work to that thread, and publish each new snapshot once."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, stop=(), **kwargs):
         super().__init__("tank", **kwargs)
-        scene_name = self.declare_parameter(
-            "scene", "dam_break_3d", ParameterDescriptor(
-                type=ParameterType.PARAMETER_STRING, read_only=True,
-                description="scene name (config/scenes) or path to a scene YAML")).value
-        max_particles = self.declare_parameter(
-            "max_particles", 0, ParameterDescriptor(
-                type=ParameterType.PARAMETER_INTEGER, read_only=True,
-                description="hard cap on particles (droplets beyond it are refused); 0 = the scene's",
-                integer_range=[IntegerRange(from_value=0, to_value=10_000_000)])).value
         t0 = time.perf_counter()
-        scene = load_scene(scene_name, {"max_particles": max_particles} if max_particles else None)
-        self.solver = Solver(scene)
-        self.solver.step()  # compiles, or loads the Numba cache
-        self.solver.reset()
+        scene = self._declare_parameters()
+        self.scene = scene
+        reason = self._refusal({name: self.get_parameter(name).value for name in self._checked_names()},
+                               scene.fluid, at_rest=True)
+        if reason:
+            raise ValueError(f"parameter refused at start: {reason}")
+        solver = ready_solver(scene, stop)
+        solver.reset(**self._fluid_values())
+        solver.set_pressure_solver(self.get_parameter("pressure_solver").value)
         self.get_logger().info(
-            f"scene {scene.name}: {self.solver.n} particles, tank {scene.tank_size} m; "
+            f"scene {scene.name}: {solver.n} particles, tank {scene.tank_size} m; "
             f"solver ready in {time.perf_counter() - t0:.1f} s")
 
         self._last_warn = {}
         self._push_until = self._vortex_until = math.inf  # inf: nothing to lapse
         self._published_serial, self._stamp = None, None
         self._safeguards_seen = 0
+        self._diverged = False
         self._publish_wall, self._publishes, self._clouds_seen = 0.0, 0, 0
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._declare_node_parameters(scene)
-        self.loop = RealtimeLoop(self.solver, 1.0 / self.get_parameter("rate_hz").value,
+        self.loop = RealtimeLoop(solver, 1.0 / self.get_parameter("rate_hz").value,
                                  on_diverged=self._on_diverged)
-        # apply launch-time fluid overrides (validated when declared) before the first step
-        self.loop.submit(lambda s: s.set_parameters(**{n: self.get_parameter(n).value for n in LIVE_FLUID}))
 
         fid = self.get_parameter("frame_id").value
         self._header = lambda stamp=None: Header(frame_id=fid, stamp=stamp or self.get_clock().now().to_msg())
+        self._status_name = f"sph_ros: {self.get_fully_qualified_name()}"
         reliability = (ReliabilityPolicy.BEST_EFFORT if self.get_parameter("qos").value == "best_effort"
                        else ReliabilityPolicy.RELIABLE)
-        self.cloud_pub = self.create_publisher(
-            PointCloud2, "~/particles",
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=reliability))
+        cloud_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=reliability)
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.cloud_pub = self.create_publisher(PointCloud2, "~/particles", cloud_qos)
         self.marker_pub = self.create_publisher(Marker, "~/tank_marker", latched)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._start_recorders(scene, reliability)
+        subs = [self.create_subscription(Twist, "~/push", self._on_push, 10),
+                self.create_subscription(Point, "~/vortex", self._on_vortex, 10),
+                self.create_subscription(Point, "~/droplet", self._on_droplet, 10)]
+        # commands are recorded under the names they arrived on (remapping included)
+        self._command_topic = {msg_type: sub.topic_name for msg_type, sub in
+                               zip(("push", "vortex", "droplet"), subs)}
+        self._start_recorders(scene, reliability, subs)
         marker = messages.tank_marker(scene.tank_size, self._header(), scene.dim)
         self.marker_pub.publish(marker)
-        self.recorder.message("/tank/tank_marker", serialize_message(marker))
+        self.recorder.message(self.marker_pub.topic_name, serialize_message(marker))
 
-        self.create_subscription(Twist, "~/push", self._on_push, 10)
-        self.create_subscription(Point, "~/vortex", self._on_vortex, 10)
-        self.create_subscription(Point, "~/droplet", self._on_droplet, 10)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(SetBool, "~/pause", self._on_pause)
+        # the services wait on the solver thread: a group of their own, so that publishing goes on
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(Trigger, "~/reset", self._on_reset, callback_group=services)
+        self.create_service(SetBool, "~/pause", self._on_pause, callback_group=services)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
 
         # publishing follows the wall clock even with use_sim_time: this node makes the
-        # world; the stamps follow the node clock
+        # world; the stamps follow the node clock. The timer polls at twice the rate so that
+        # each new state goes out within half a period, once
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(self.loop.period, self._publish, clock=self._steady)
+        self._timer = self.create_timer(0.5 * self.loop.period, self._publish, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         self.loop.start()
 
@@ -127,20 +164,21 @@ class TankNode(Node):
         self.recorder.close()
         return super().destroy_node()
 
-    def _start_recorders(self, scene, reliability):
+    def _start_recorders(self, scene, reliability, subscriptions):
         p = self.get_parameter
         self.recorder = Recorder(self.get_logger(), p("mcap_path").value, p("mcap_compression").value,
                                  p("rerun").value, scene.tank_size, scene.fluid.particle_radius(scene.dim),
                                  p("rerun_colour_field").value)
         cloud_qos = Qos("best_effort" if reliability == ReliabilityPolicy.BEST_EFFORT else "reliable", depth=2)
-        for topic, type_name, qos in (
-                ("/tank/particles", "sensor_msgs/msg/PointCloud2", cloud_qos),
-                ("/tank/tank_marker", "visualization_msgs/msg/Marker", Qos(durability="transient_local", depth=1)),
-                ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos()),
-                ("/tank/push", "geometry_msgs/msg/Twist", Qos()),
-                ("/tank/vortex", "geometry_msgs/msg/Point", Qos()),
-                ("/tank/droplet", "geometry_msgs/msg/Point", Qos()),
-                ("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos(depth=1000))):
+        topics = [(self.cloud_pub.topic_name, "sensor_msgs/msg/PointCloud2", cloud_qos),
+                  (self.marker_pub.topic_name, "visualization_msgs/msg/Marker",
+                   Qos(durability="transient_local", depth=1)),
+                  (self.diag_pub.topic_name, "diagnostic_msgs/msg/DiagnosticArray", Qos())]
+        topics += [(sub.topic_name, type_name, Qos()) for sub, type_name in
+                   zip(subscriptions, ("geometry_msgs/msg/Twist", "geometry_msgs/msg/Point",
+                                       "geometry_msgs/msg/Point"))]
+        topics.append(("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos(depth=1000)))
+        for topic, type_name, qos in topics:
             self.recorder.add_topic(topic, type_name, qos)
         if self.recorder.bag is not None:
             self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, 100)
@@ -155,24 +193,33 @@ class TankNode(Node):
     def _record_event(self, text):
         self.recorder.event(self.loop.latest.sim_time, self.get_clock().now().nanoseconds, text)
 
-    def _record_command(self, topic, msg, text):
-        self.recorder.message(topic, serialize_message(msg))
+    def _record_command(self, kind, msg, text):
+        self.recorder.message(self._command_topic[kind], serialize_message(msg))
         self._record_event(text)
 
     # ------------------------------------------------------------ parameters
-    def _declare_node_parameters(self, scene):
+    def _declare_parameters(self):
+        """Declare every parameter (descriptors with ranges and units); returns the scene."""
         d = self.declare_parameter
+        text = ParameterType.PARAMETER_STRING
+        scene_name = d("scene", "dam_break_3d", ParameterDescriptor(
+            type=text, read_only=True, description="scene name (config/scenes) or path to a scene YAML")).value
+        max_particles = d("max_particles", 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description="hard cap on particles (droplets beyond it are refused); 0 = the scene's",
+            integer_range=[IntegerRange(from_value=0, to_value=10_000_000)])).value
+        scene = load_scene(scene_name, {"max_particles": max_particles} if max_particles else None)
         d("rate_hz", 60.0, _float_descriptor("publish and step rate, Hz (one period of simulated "
                                              "time per period of wall time)", 1.0, 1000.0))
         d("frame_id", "tank", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
+            type=text, read_only=True,
             description="frame of the cloud and marker: tank frame, metres, z up (REP-103)"))
         d("point_fields", ["speed"], ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY,
             description=f"optional per-particle fields besides x y z, any of "
                         f"{sorted(messages.POINT_FIELDS)}; [''] for none"))
         d("qos", "reliable", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
+            type=text, read_only=True,
             description="reliability of ~/particles: reliable (also serves best-effort "
                         "subscribers) or best_effort"))
         d("command_timeout", 0.5, _float_descriptor("seconds a push or vortex command holds", 0.01, 60.0))
@@ -180,10 +227,9 @@ class TankNode(Node):
         d("vortex_strength", 8.0, _float_descriptor("peak tangential acceleration of a vortex, m/s²",
                                                     0.0, 1000.0))
         d("droplet_radius", 0.04, _float_descriptor("radius of a droplet, m", 0.005, 1.0))
-        text = ParameterType.PARAMETER_STRING
         d("pressure_solver", scene.pressure_solver, ParameterDescriptor(
-            type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), model.md) or pcisph "
-                                   "(Solenthaler & Pajarola 2009); switchable while running"))
+            type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), Müller et al. 2003) or "
+                                   "pcisph (Solenthaler & Pajarola 2009); switchable while running"))
         d("mcap_path", "", ParameterDescriptor(
             type=text, read_only=True, description="the .mcap to record (rosbag2-compatible); empty = off"))
         d("mcap_compression", "zstd", ParameterDescriptor(
@@ -203,38 +249,58 @@ class TankNode(Node):
             spec = FLUID_PARAMETERS[name]
             d(name, getattr(scene.fluid, name), _float_descriptor(
                 f"{spec.symbol}: {spec.description}, {spec.unit}", spec.low, spec.high))
+        return scene
+
+    def _checked_names(self):
+        return [*CHOICES, "point_fields", *LIVE_FLUID]
+
+    def _fluid_values(self):
+        return {name: self.get_parameter(name).value for name in LIVE_FLUID}
+
+    def _refusal(self, values, fluid, at_rest=False):
+        """Why the parameter ``values`` (name → value) cannot be taken with ``fluid`` in force,
+        or None. Checks only: nothing is applied."""
+        for name, value in values.items():
+            if name in CHOICES and value not in CHOICES[name]:
+                return f"{name} must be one of {', '.join(CHOICES[name])}, got {value!r}"
+            if name == "point_fields":
+                try:
+                    messages.check_point_fields([f for f in value if f])
+                except ValueError as exc:
+                    return str(exc)
+        changes = {}
+        for name in LIVE_FLUID:
+            if name in values:
+                try:
+                    changes[name] = FLUID_PARAMETERS[name].check(values[name])
+                except ValueError as exc:
+                    return str(exc)
+        try:
+            check_fluid_change(self.scene, fluid, changes, at_rest)
+        except ValueError as exc:
+            return str(exc)
+        return None
 
     def _on_set_parameters(self, params):
-        changes = {}
-        for p in params:
-            v = p.value
-            if p.name in LIVE_FLUID:
-                try:
-                    changes[p.name] = FLUID_PARAMETERS[p.name].check(v)
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-            elif p.name in CHOICES and v not in CHOICES[p.name]:
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} must be one of {', '.join(CHOICES[p.name])}")
-            elif p.name == "pressure_solver" and hasattr(self, "loop") and v != self.solver.pressure_solver:
-                self.loop.submit(lambda s: s.set_pressure_solver(v))
-            elif p.name == "point_fields":
-                try:
-                    messages.check_point_fields([f for f in v if f])
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-            elif p.name == "rate_hz" and hasattr(self, "loop"):
-                self.loop.period = 1.0 / v
-                self._timer.cancel()
-                self._timer = self.create_timer(1.0 / v, self._publish, clock=self._steady)
-        if changes:
-            try:  # the solver's own checks (e.g. a term the scene disables), without applying
-                self.solver.checked_parameters(**changes)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            if hasattr(self, "loop"):
-                self.loop.submit(lambda s: self._apply_fluid(s, changes))
-        return SetParametersResult(successful=True)
+        """Validate the whole set (it is taken or refused as one); ``_after_set_parameters``
+        applies it."""
+        fluid = self.scene.fluid.updated(**self._fluid_values())
+        reason = self._refusal({p.name: p.value for p in params}, fluid)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
+
+    def _after_set_parameters(self, params):
+        values = {p.name: p.value for p in params}
+        fluid = {name: values[name] for name in LIVE_FLUID if name in values}
+        if fluid:
+            self.loop.submit(lambda s: self._apply_fluid(s, fluid))
+        if "pressure_solver" in values:
+            name = values["pressure_solver"]
+            self.loop.submit(lambda s: s.set_pressure_solver(name))
+        if "rate_hz" in values:
+            self.loop.period = 1.0 / values["rate_hz"]
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(0.5 * self.loop.period, self._publish, clock=self._steady)
 
     def _apply_fluid(self, solver, changes):
         try:
@@ -245,71 +311,79 @@ class TankNode(Node):
 
     # -------------------------------------------------------------- commands
     def _refuse(self, kind, reason):
-        now = time.monotonic()
-        if now - self._last_warn.get(kind, -math.inf) >= WARN_PERIOD_S:
-            self._last_warn[kind] = now
+        """Warn of a refused command, at most once per ``WARN_PERIOD_S`` for the same refusal
+        (the same text up to its numbers), so a teleop stream does not flood the log."""
+        now, key = time.monotonic(), (kind, re.sub(r"\d+(\.\d+)?", "#", reason))
+        if now - self._last_warn.get(key, -math.inf) >= WARN_PERIOD_S:
+            self._last_warn[key] = now
             self.get_logger().warning(f"{kind} refused: {reason}")
+
+    def _submit_command(self, kind, fn):
+        """Run ``fn(solver)`` on the solver thread; a ValueError there is a refusal, logged."""
+        def run(solver):
+            try:
+                return fn(solver)
+            except ValueError as exc:  # ParticleCapacityError included
+                self._refuse(kind, str(exc))
+            except Exception as exc:  # nobody waits on a command: say it here, and run on
+                self.get_logger().error(f"{kind} failed: {exc!r}")
+        self.loop.submit(run)
 
     def _on_push(self, msg):
         linear = (msg.linear.x, msg.linear.y, msg.linear.z)
         swirl = msg.angular.z
-        self._record_command("/tank/push", msg, f"push {linear} m/s², swirl {swirl} rad/s²")
+        self._record_command("push", msg, f"push {linear} m/s², swirl {swirl} rad/s²")
         if not all(math.isfinite(v) for v in linear + (swirl,)):
             return self._refuse("push", f"non-finite Twist linear={linear} angular.z={swirl}")
-        if self.solver.dim == 2:
+        if self.scene.dim == 2:  # a teleop's Twist carries y and yaw: the x–z plane ignores them
             linear, swirl = (linear[0], 0.0, linear[2]), 0.0
-        self.loop.submit(lambda s: s.set_body_acceleration(linear, swirl))
+        self._submit_command("push", lambda s: s.set_body_acceleration(linear, swirl))
         self._push_until = time.monotonic() + self.get_parameter("command_timeout").value
 
     def _on_vortex(self, msg):
-        self._record_command("/tank/vortex", msg, f"vortex at ({msg.x:.3f}, {msg.y:.3f}) m")
-        if self.solver.dim == 2:
-            return self._refuse("vortex", "a 2D scene has no vertical axis to stir about")
+        self._record_command("vortex", msg, f"vortex at ({msg.x:.3f}, {msg.y:.3f}) m")
         radius, strength = self.get_parameter("vortex_radius").value, self.get_parameter("vortex_strength").value
-
-        def stir(s):
-            try:
-                s.set_vortex(msg.x, msg.y, radius, strength)
-            except ValueError as exc:
-                self._refuse("vortex", str(exc))
-        self.loop.submit(stir)
+        self._submit_command("vortex", lambda s: s.set_vortex(msg.x, msg.y, radius, strength))
         self._vortex_until = time.monotonic() + self.get_parameter("command_timeout").value
 
     def _on_droplet(self, msg):
-        self._record_command("/tank/droplet", msg, f"droplet at ({msg.x:.3f}, {msg.y:.3f}, {msg.z:.3f}) m")
+        self._record_command("droplet", msg, f"droplet at ({msg.x:.3f}, {msg.y:.3f}, {msg.z:.3f}) m")
         radius = self.get_parameter("droplet_radius").value
 
         def drop(s):
-            try:
-                added = s.add_droplet((msg.x, msg.y, msg.z), radius)
-            except (ValueError, ParticleCapacityError) as exc:
-                return self._refuse("droplet", str(exc))
+            added = s.add_droplet((msg.x, msg.y, msg.z), radius)
             self.get_logger().info(f"droplet of {added} particles at ({msg.x:.3f}, {msg.y:.3f}, "
                                    f"{msg.z:.3f}); {s.n} particles")
-        self.loop.submit(drop)
+        self._submit_command("droplet", drop)
 
     def _on_reset(self, request, response):
-        values = {name: self.get_parameter(name).value for name in LIVE_FLUID}
+        """Back to the scene's start with every parameter kept (fluid and pressure solver);
+        waits for the solver thread in the services' own callback group, and answers a
+        failure instead of raising."""
+        fluid, solver_name = self._fluid_values(), self.get_parameter("pressure_solver").value
 
         def reset(s):
-            s.reset()
-            s.set_parameters(**values)
+            s.reset(**fluid)
+            s.set_pressure_solver(solver_name)
         try:
-            self.loop.submit(reset).wait(10.0)
-        except (TimeoutError, ValueError) as exc:
-            response.success, response.message = False, str(exc)
+            self.loop.submit(reset).wait(SERVICE_TIMEOUT_S)
+        except Exception as exc:  # a time-out or a refusal: the node runs on
+            response.success, response.message = False, f"reset failed: {exc}"
             return response
         self._push_until = self._vortex_until = math.inf
-        response.success, response.message = True, f"back to the start of {self.solver.scene.name}"
+        if self._diverged:  # the loop paused itself on divergence; the reset state is fine
+            self._diverged = False
+            self.loop.set_paused(False)
+        response.success, response.message = True, f"back to the start of {self.scene.name}"
         return response
 
     def _on_pause(self, request, response):
-        paused = bool(request.data)
-        self.loop.submit(lambda s: setattr(self.loop, "paused", paused), changes_state=False).wait(10.0)
-        response.success, response.message = True, "paused" if paused else "running"
+        self.loop.set_paused(bool(request.data))
+        response.success, response.message = True, "paused" if request.data else "running"
         return response
 
     def _on_diverged(self, exc):
+        self._diverged = True
         self.get_logger().error(f"{exc}; paused with the last finite state (call ~/reset)")
 
     # ------------------------------------------------------------ publishing
@@ -323,11 +397,13 @@ class TankNode(Node):
             self.loop.submit(lambda s: s.clear_vortex())
 
     def _publish(self):
+        """Publish the latest state if it is new (each state once, stamped when first seen)."""
         self._lapse_commands()
-        t0 = time.perf_counter()
         snap = self.loop.latest
-        if snap.serial != self._published_serial:  # a new state: stamp it now
-            self._published_serial, self._stamp = snap.serial, self.get_clock().now().to_msg()
+        if snap.serial == self._published_serial:
+            return
+        t0 = time.perf_counter()
+        self._published_serial, self._stamp = snap.serial, self.get_clock().now().to_msg()
         fields = [f for f in self.get_parameter("point_fields").value if f]
         cloud = messages.point_cloud(messages.cloud_columns(snap, fields), self._header(self._stamp))
         self.cloud_pub.publish(cloud)
@@ -338,43 +414,44 @@ class TankNode(Node):
     def _record_cloud(self, cloud, snap):
         self._clouds_seen += 1
         if self.recorder.bag is not None and self._clouds_seen % self.get_parameter("mcap_decimation").value == 0:
-            self.recorder.message("/tank/particles", serialize_message(cloud))
+            self.recorder.message(self.cloud_pub.topic_name, serialize_message(cloud))
         if self.recorder.rerun is not None and self._clouds_seen % self.get_parameter("rerun_decimation").value == 0:
             stamp = self._stamp.sec * 1_000_000_000 + self._stamp.nanosec
             self.recorder.particles(snap, stamp, self.get_parameter("rerun_colour_field").value)
-            e = np.abs(snap.densities / self.solver.fluid.rest_density - 1.0)
             self.recorder.series(snap.sim_time, stamp, {
-                "particles": len(snap.positions), "dt_s": self.solver.last_dt,
-                "max_density_error": float(e.max()), "mean_density_error": float(e.mean()),
-                "kinetic_energy_j": 0.5 * self.solver.fluid.particle_mass * float(np.sum(snap.velocities ** 2))})
+                "particles": len(snap.positions), "dt_s": snap.dt,
+                "max_density_error": snap.max_density_error, "mean_density_error": snap.mean_density_error,
+                "kinetic_energy_j": snap.kinetic_energy})
 
     def _publish_diagnostics(self):
-        st, s, snap = self.loop.stats(), self.solver, self.loop.latest
+        st, snap = self.loop.stats(), self.loop.latest
         rtf = st["sim"] / st["wall"]
-        e = np.abs(snap.densities / s.fluid.rest_density - 1.0)
-        safeguards = s.retries + s.dt_floor_hits
+        safeguards = snap.steps_redone + snap.dt_min_hits
         level, message = DiagnosticStatus.OK, "running"
         if self.loop.paused:
             level, message = DiagnosticStatus.WARN, "paused"
         elif rtf < 0.95:
             level, message = DiagnosticStatus.WARN, f"behind real time (factor {rtf:.2f})"
         if safeguards > self._safeguards_seen:
-            level, message = DiagnosticStatus.WARN, (f"safeguard fired: {s.retries} steps redone, "
-                                                     f"{s.dt_floor_hits} at dt_min")
+            level, message = DiagnosticStatus.WARN, (f"safeguard fired: {snap.steps_redone} steps redone, "
+                                                     f"{snap.dt_min_hits} at dt_min")
         self._safeguards_seen = safeguards
-        values = {"particles": len(snap.positions), "dt_s": s.last_dt,
+        values = {"particles": len(snap.positions), "dt_s": snap.dt,
                   "substeps_per_period": st["steps"] / max(st["advances"], 1),
                   "step_ms": 1e3 * st["step_wall"] / max(st["advances"], 1),
                   "publish_ms": 1e3 * self._publish_wall / max(self._publishes, 1),
                   "publish_rate_hz": self._publishes / st["wall"],
                   "new_states_per_s": st["advances"] / st["wall"], "realtime_factor": rtf,
-                  "max_density_error": float(e.max()), "mean_density_error": float(e.mean()),
-                  "sim_time_s": snap.sim_time, "steps_redone": s.retries, "dt_min_hits": s.dt_floor_hits}
-        values["recorder_dropped"] = self.recorder.dropped
+                  "max_density_error": snap.max_density_error, "mean_density_error": snap.mean_density_error,
+                  "kinetic_energy_j": snap.kinetic_energy, "sim_time_s": snap.sim_time,
+                  "pressure_solver": snap.pressure_solver, "viscosity": snap.fluid.viscosity,
+                  "surface_tension": snap.fluid.surface_tension, "stiffness": snap.fluid.stiffness,
+                  "steps_redone": snap.steps_redone,
+                  "dt_min_hits": snap.dt_min_hits, "recorder_dropped": self.recorder.dropped}
         self._publish_wall, self._publishes = 0.0, 0
-        diag = messages.diagnostics(self._header(), "sph_ros: tank", level, message, values)
+        diag = messages.diagnostics(self._header(), self._status_name, level, message, values)
         self.diag_pub.publish(diag)
-        self.recorder.message("/diagnostics", serialize_message(diag))
+        self.recorder.message(self.diag_pub.topic_name, serialize_message(diag))
         self.recorder.series(snap.sim_time, self.get_clock().now().nanoseconds,
                              {"realtime_factor": rtf, "substeps": values["substeps_per_period"]})
 
@@ -383,15 +460,22 @@ def run(stop, args=None):
     """Spin the node until ``stop`` (a list the signal handlers append to) is non-empty.
 
     rclpy's own signal handlers are off: ours (``install_stop_handlers``) also cover
-    SIGTERM and a start-up with SIGINT ignored."""
+    SIGTERM and a start-up with SIGINT ignored. A stop during the first compile exits at
+    once (nothing is open yet: the recorders start after it)."""
+    if stop:  # arrived while importing
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = TankNode()
-        executor = SingleThreadedExecutor()
+        node = TankNode(stop)
+        executor = MultiThreadedExecutor(num_threads=2)
         executor.add_node(node)
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
+    except StartupInterrupted:
+        print("[tank] stopped during start-up", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(0)  # the compile thread cannot be interrupted; nothing else is open
     except ExternalShutdownException:
         pass
     finally:

@@ -74,6 +74,15 @@ def motion_extremes(velocity, accel, n):
     return math.sqrt(v2max), math.sqrt(a2max), bad
 
 
+@njit(cache=True, nogil=True)
+def max_speed(velocity, n):
+    """max |v|, m/s (the drift's speed, checked against the step's travel limit)."""
+    v2max = 0.0
+    for i in range(n):
+        v2max = max(v2max, velocity[i, 0] ** 2 + velocity[i, 1] ** 2 + velocity[i, 2] ** 2)
+    return math.sqrt(v2max)
+
+
 def stable_time_step(h, stiffness, kinematic_viscosity, max_speed, max_accel, cfl_factor):
     """Largest Δt (s) allowed by the explicit limits of model.md:
     CFL λ h/(c + |v|max) with c = √k, viscous 0.125 h²/ν, force 0.25 √(h/|a|max)."""

@@ -50,15 +50,15 @@ FLUID_PARAMETERS = {
         ParameterSpec("support_radius", "h", "m", 1.0e-4, 10.0, False,
                       "smoothing kernel support radius"),
         ParameterSpec("viscosity", "μ", "Pa·s", 0.0, 1.0e3, True,
-                      "dynamic viscosity (model.md 4.26)"),
+                      "dynamic viscosity in the viscosity force of Müller et al. 2003"),
         ParameterSpec("surface_tension", "σ", "N/m", 0.0, 100.0, True,
-                      "surface tension coefficient of the colour-field model (model.md 4.28–4.33)"),
+                      "surface tension coefficient of the colour-field model of Müller et al. 2003"),
         ParameterSpec("surface_threshold", "l", "1/m", 0.0, 1.0e4, True,
-                      "colour-field gradient |n| above which surface tension acts"),
+                      "colour-field gradient |n| above which surface tension acts (Müller et al. 2003)"),
         ParameterSpec("stiffness", "k", "m²/s² (J/kg)", 1.0e-3, 1.0e6, True,
-                      "gas stiffness of the equation of state p = k(ρ − ρ₀) (model.md 4.24)"),
+                      "gas stiffness of the equation of state p = k(ρ − ρ₀) of Müller et al. 2003"),
         ParameterSpec("restitution", "c_R", "1", 0.0, 1.0, True,
-                      "restitution of wall collisions, 0 = perfectly inelastic (model.md 5.12)"),
+                      "restitution of wall collisions, 0 = perfectly inelastic (Kelager 2006, collision handling)"),
     )
 }
 

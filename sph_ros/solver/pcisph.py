@@ -13,12 +13,55 @@ are clamped at zero: PCISPH here does not pull on the free surface.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from numba import njit, prange
 
+from . import integration
 from .forces import FASTMATH, list_kernel_sum
 from .kernels import kernel_constants, poly6_gradient_factor, spiky_gradient_factor
+from .lattice import lattice_offsets
+
+
+def step(solver, dt):
+    """One PCISPH step (the paper's algorithm 1) on a ``Solver``'s arrays (this module is
+    part of the solver package): non-pressure accelerations; then, from p = 0, predict
+    positions, predict densities, correct pressures, recompute pressure accelerations, until
+    max(ρ*/ρ₀ − 1) < target (between the scene's min and max iterations); semi-implicit Euler;
+    sort and sum densities at x_{t+Δt}. Lists and densities at x_t come from the previous
+    step's end (or ``Solver.evaluate``); on exit ``_accel`` holds the total acceleration used,
+    for the Δt limits. Returns the largest drift speed, m/s."""
+    s = solver
+    n, fl, pc = s.n, s.fluid, s.scene.pcisph
+    kc = kernel_constants(s.dim, fl.support_radius)
+    s.force_pass(0.0, s._accel_np, s._no_pressure)  # viscosity, σ, gravity, user
+    t0 = time.perf_counter()
+    delta = s._pcisph_delta / (dt * dt)
+    s._pressure[:n] = 0.0
+    s._accel_pressure[:n] = 0.0
+    total = s._accel
+    for iteration in range(1, pc.max_iterations + 1):
+        np.add(s._accel_np[:n], s._accel_pressure[:n], out=total[:n])
+        predict_positions(s._position, s._velocity, total, n, dt, s._centre, s._half_extent, s._predicted)
+        correct_pressure(s._predicted, n, s._neighbour_list, s._stride, s._neighbour_count,
+                         fl.support_radius, fl.particle_mass, kc.poly6, fl.rest_density, delta,
+                         s._pressure, s._predicted_density, s._pressure_term, s._compression)
+        s.force_pass(0.0, s._accel_pressure, s._pressure_term, viscosity=False, surface_tension=False,
+                     forcing=False)
+        s.last_compression = max_compression(s._compression, n)
+        if iteration >= pc.min_iterations and s.last_compression < pc.density_error_target:
+            break
+    s.last_iterations = iteration
+    np.add(s._accel_np[:n], s._accel_pressure[:n], out=total[:n])
+    t1 = time.perf_counter()
+    s.pass_seconds["pressure_solve"] += t1 - t0
+    integration.kick(s._velocity, total, n, dt, s._velocity)  # semi-implicit Euler
+    drift_speed = integration.max_speed(s._velocity, n)
+    integration.drift_and_collide(s._position, s._velocity, n, dt, s._centre, s._half_extent, fl.restitution)
+    s.pass_seconds["integrate"] += time.perf_counter() - t1
+    s.sort_and_density()  # lists and densities at x_{t+Δt}: read now, used next step
+    return drift_speed
 
 
 def delta_coefficient(fluid, dim, spacing):
@@ -28,7 +71,6 @@ def delta_coefficient(fluid, dim, spacing):
     neighbourhood (a lattice at ``spacing``); ∇W is the density kernel's (Poly6)
     and ∇W_s the pressure kernel's (Spiky) gradient (the paper's eq. 8 with our
     two kernels)."""
-    from .solver import lattice_offsets  # solver.py imports this module
     h = fluid.support_radius
     kc = kernel_constants(dim, h)
     r = lattice_offsets(dim, int(h / spacing) + 1) * spacing

@@ -1,10 +1,12 @@
-"""The WCSPH solver of model.md: state, one step, and the interaction API.
+"""The solver: particle state, the passes every pressure solver uses, one step, and the
+interaction API.
 
-``Solver.step`` reads as the algorithm (model.md 4.3 with leap-frog 5.1–5.3):
-choose Δt; kick ½Δt; drift and collide; sort by cell; density and pressure;
-accelerations; kick ½Δt; check the state is finite. A non-finite state is
-never kept: the step is undone and redone with Δt/4, and after
-``MAX_RETRIES`` such tries ``SimulationDiverged`` is raised.
+``Solver.step`` reads as the algorithm: choose Δt; back up the state; let the
+scene's pressure solver step (``wcsph.step``: model.md 4.3 with leap-frog
+5.1–5.3, or ``pcisph.step``); check the state. A state that is non-finite, or
+finite but no longer a fluid (``MAX_TRAVEL``, ``MAX_DENSITY_RATIO``), is never
+kept: the step is undone and redone with Δt/4, and after ``MAX_RETRIES`` such
+tries ``SimulationDiverged`` is raised.
 """
 from __future__ import annotations
 
@@ -14,17 +16,31 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import forces, integration, neighbours, pcisph
+from . import forces, integration, neighbours, pcisph, wcsph
 from .kernels import kernel_constants
+from .lattice import lattice_points, lattice_spacing
 from .parameters import FluidParameters
+from .settings import PRESSURE_SOLVERS
+
+PRESSURE_STEPS = {"wcsph": wcsph.step, "pcisph": pcisph.step}  # one module per pressure solver
 
 MAX_RETRIES = 6
+FORCING_LIMIT = 1.0e3     # m/s² (body, vortex) and rad/s² (swirl): as for gravity
+STIFFNESS_JUMP = 10.0     # a live change may raise k by at most this factor
+# a step is not kept if a particle moved farther than this many support radii (the explicit
+# limits allow ~0.4), or a density reached this many ρ₀ (3D: m W_poly6(0) ≈ ρ₀, so a kernel
+# sum of ~50 particles on one point; model.md's soft k = 3 water thrown at the lid at
+# 60 m/s² reaches ~11): finite values that are no longer a fluid
+MAX_TRAVEL = 1.0
+MAX_DENSITY_RATIO = 50.0
 STATE = ("position", "velocity", "accel", "density")  # what a redone step restores
 GROWTH = 1.5  # capacity grows by this factor, so droplets cost amortised O(1) per particle
 
 
 class SimulationDiverged(RuntimeError):
-    """The state turned non-finite even with a much smaller time step."""
+    """The state turned non-finite, or finite but no longer a fluid (a particle crossing
+    more than a support radius in a step, a density far above ρ₀), even with a much
+    smaller time step."""
 
 
 class ParticleCapacityError(ValueError):
@@ -42,52 +58,26 @@ class Forcing:
     vortex_strength: float = 0.0               # m/s², peak tangential acceleration
 
 
-def lattice_spacing(fluid: FluidParameters, dim: int) -> float:
-    """Spacing of a square/cubic lattice whose kernel-sum density (4.17) equals ρ₀, m.
-
-    The rest spacing (m/ρ₀)^(1/dim) gives a lattice density a few per cent off
-    ρ₀ (3D defaults: 961 kg/m³); starting from this spacing instead keeps the
-    initial block at rest rather than contracting."""
-    h = fluid.support_radius
-    c = kernel_constants(dim, h).poly6
-    d2 = (lattice_offsets(dim, int(h / fluid.rest_spacing(dim)) + 3) ** 2).sum(1)
-
-    def density(s):
-        q = np.clip(h * h - d2 * s * s, 0.0, None)
-        return fluid.particle_mass * c * (q ** 3).sum()
-
-    lo, hi = 0.5 * fluid.rest_spacing(dim), 2.0 * fluid.rest_spacing(dim)
-    for _ in range(60):  # density falls with spacing: bisect
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if density(mid) > fluid.rest_density else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def lattice_offsets(dim, reach):
-    """(m, 3) offsets, in lattice spacings, of a square (2D: x–z) or cubic lattice within
-    ``reach`` spacings along each axis."""
-    r = np.arange(-reach, reach + 1)
-    grid = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), -1).reshape(-1, dim).astype(float)
-    out = np.zeros((len(grid), 3))
-    out[:, [0, 2] if dim == 2 else [0, 1, 2]] = grid
-    return out
-
-
-def lattice_points(lo, hi, spacing, dim):
-    """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m),
-    centred in it: as many as fit, so the fluid starts at rest density, never compressed
-    (stretching the lattice to fill the box would start it up to 1/count compressed)."""
-    axes = []
-    for k in range(3):
-        if dim == 2 and k == 1:
-            axes.append(np.zeros(1))
-            continue
-        extent = hi[k] - lo[k]
-        count = max(1, int(extent / spacing + 1e-9))
-        margin = 0.5 * (extent - count * spacing)
-        axes.append(lo[k] + margin + (np.arange(count) + 0.5) * spacing)
-    grid = np.meshgrid(*axes, indexing="ij")
-    return np.stack([g.ravel() for g in grid], 1)
+def check_fluid_change(scene, fluid, changes, at_rest=False) -> FluidParameters:
+    """The fluid parameters that ``changes`` (live ones, by name) make of ``fluid`` on
+    ``scene``, validated against ``FLUID_PARAMETERS``, the scene's terms (a term it disables
+    cannot be switched on) and, unless the state is ``at_rest``, the stiffness-jump limit;
+    raises ValueError with the reason. Pure: the node checks a whole parameter set with it
+    before anything is applied."""
+    new = fluid.updated(**changes)
+    for term, enabled in (("surface_tension", scene.surface_tension_enabled),
+                          ("viscosity", scene.viscosity_enabled)):
+        value = changes.get(term)
+        if value is not None and value > 0.0 and value != getattr(fluid, term) and not enabled:
+            raise ValueError(f"scene {scene.name} disables {term.replace('_', ' ')} "
+                             f"(terms.{term}: false), so {term} cannot be set")
+    k0 = fluid.stiffness
+    if not at_rest and new.stiffness > STIFFNESS_JUMP * k0:
+        raise ValueError(
+            f"stiffness k may rise by at most {STIFFNESS_JUMP:g}× in one live change (from {k0:g} "
+            f"to at most {STIFFNESS_JUMP * k0:g} m²/s²): the compression stored at k = {k0:g} "
+            f"would be released at once as a splash; raise it in steps, or reset with the new k")
+    return new
 
 
 class Solver:
@@ -95,7 +85,9 @@ class Solver:
 
     Arrays are read through properties returning views of the active particles
     in the solver's internal (cell-sorted) order; ``particle_ids`` says which
-    particle each row is.
+    particle each row is. The pressure-solver modules (``wcsph``, ``pcisph``) step
+    the private arrays with the passes below; nothing outside the solver package
+    touches them (``set_state`` writes positions and velocities).
     """
 
     def __init__(self, scene, neighbour_slots=64):
@@ -109,16 +101,13 @@ class Solver:
         self._half_extent = self._centre.copy()
         self.reset()
 
-    @classmethod
-    def from_scene(cls, name_or_path="dam_break_3d", overrides=None):
-        """Load a scene by name or path (see ``sph_ros.scene.load_scene``) and build a solver."""
-        from ..scene import load_scene  # here, not at the top: scene.py imports the parameters
-        return cls(load_scene(name_or_path, overrides))
-
     # ----------------------------------------------------------------- state
-    def reset(self):
-        """Back to the scene's initial state, its parameters and no forcing."""
+    def reset(self, **changes):
+        """Back to the scene's initial state and no forcing, with the scene's fluid parameters
+        and ``changes`` to them (live ones, checked as ``set_parameters`` does; a state at
+        rest stores no compression, so any stiffness is fine here)."""
         self.fluid = self.scene.fluid
+        self.fluid = self.checked_parameters(at_rest=True, **changes)
         self.pressure_solver = self.scene.pressure_solver
         self.forcing = Forcing()
         self.spacing = lattice_spacing(self.fluid, self.dim)
@@ -145,7 +134,7 @@ class Solver:
         self.last_iterations = 0  # PCISPH corrections in the last step
         self.last_compression = 0.0  # PCISPH: largest predicted ρ*/ρ₀ − 1 after the last step
         self.pass_seconds = dict.fromkeys(("integrate", "sort", "density", "forces", "pressure_solve"), 0.0)
-        self._evaluate(0.0)
+        self.evaluate(0.0)
 
     def _ensure_capacity(self, needed):
         if needed <= self._capacity:
@@ -219,6 +208,17 @@ class Solver:
         return self._pressure[:self.n]
 
     @property
+    def pressure_terms(self):
+        """(capacity,) p/ρ², Pa·m⁶/kg², as the pressure force reads them (the argument of
+        ``force_pass``; rows past ``n`` are unused)."""
+        return self._pressure_term
+
+    @property
+    def pressure_accelerations(self):
+        """(n, 3) PCISPH's corrected pressure accelerations of the last step, m/s²."""
+        return self._accel_pressure[:self.n]
+
+    @property
     def particle_ids(self):
         """(n,) stable identity of each row (rows are reordered by cell every step)."""
         return self._ids[:self.n]
@@ -264,57 +264,91 @@ class Solver:
         return float(e.max()), float(e.mean())
 
     # ------------------------------------------------------------ parameters
-    def checked_parameters(self, **changes) -> FluidParameters:
-        """The fluid parameters ``changes`` would give, validated against
-        ``FLUID_PARAMETERS`` and the scene's terms; raises ValueError with the reason."""
-        new = self.fluid.updated(**changes)
-        for term, enabled in (("surface_tension", self.scene.surface_tension_enabled),
-                              ("viscosity", self.scene.viscosity_enabled)):
-            value = changes.get(term)
-            if value is not None and value > 0.0 and value != getattr(self.fluid, term) and not enabled:
-                raise ValueError(f"scene {self.scene.name} disables {term.replace('_', ' ')} "
-                                 f"(terms.{term}: false), so {term} cannot be set")
-        return new
+    def checked_parameters(self, at_rest=False, **changes) -> FluidParameters:
+        """The fluid parameters ``changes`` would give now; see ``check_fluid_change``."""
+        return check_fluid_change(self.scene, self.fluid, changes, at_rest)
 
     def set_parameters(self, **changes):
         """Change live fluid parameters between steps (viscosity, surface_tension,
         surface_threshold, stiffness, restitution, gravity); see ``checked_parameters``.
         A refused change raises ValueError and changes nothing."""
         self.fluid = self.checked_parameters(**changes)
-        self._evaluate(0.0)
+        self.evaluate(0.0)
 
     def set_pressure_solver(self, name):
         """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps."""
-        from ..scene import PRESSURE_SOLVERS
         if name not in PRESSURE_SOLVERS:
             raise ValueError(f"pressure solver must be one of {PRESSURE_SOLVERS}, got {name!r}")
         self.pressure_solver = name
-        self._evaluate(0.0)
+        self.evaluate(0.0)
+
+    def set_state(self, positions=None, velocities=None):
+        """Overwrite the positions (m, inside the tank) and/or velocities (m/s) of all
+        particles, (n, 3) rows in the current order (``particle_ids``), then re-evaluate
+        density and accelerations. Raises ValueError and changes nothing if a value is
+        non-finite, outside the tank, or off the x–z plane in 2D."""
+        new = {}
+        for name, value in (("positions", positions), ("velocities", velocities)):
+            if value is None:
+                continue
+            value = np.asarray(value, float)
+            if value.shape != (self.n, 3) or not np.isfinite(value).all():
+                raise ValueError(f"{name} must be a finite ({self.n}, 3) array, got shape {value.shape}")
+            if self.dim == 2 and (value[:, 1] != 0.0).any():
+                raise ValueError(f"a 2D scene lives at y = 0: {name}[:, 1] must be 0")
+            new[name] = value
+        if "positions" in new and ((new["positions"] < 0.0) | (new["positions"] > self.scene.tank_size)).any():
+            raise ValueError(f"positions must lie inside the tank {self._tank_text()}")
+        for name, value in new.items():
+            getattr(self, name)[:] = value
+        self.evaluate(0.0)
 
     # ------------------------------------------------------------- forcing
     def set_body_acceleration(self, linear=(0.0, 0.0, 0.0), swirl=0.0):
         """Push the whole fluid: ``linear`` m/s² (3-vector, tank frame) and ``swirl``
-        rad/s² about the vertical axis through the tank centre."""
+        rad/s² about the vertical axis through the tank centre, each within
+        ±``FORCING_LIMIT``. The accelerations (and so the next Δt) follow at once."""
         linear = tuple(float(c) for c in linear)
-        if len(linear) != 3 or not all(math.isfinite(c) for c in linear + (float(swirl),)):
-            raise ValueError(f"body acceleration must be finite, got linear={linear}, swirl={swirl}")
-        self.forcing.body_acceleration = linear
-        self.forcing.swirl = float(swirl)
+        swirl = float(swirl)
+        if len(linear) != 3 or not all(math.isfinite(c) and abs(c) <= FORCING_LIMIT for c in linear + (swirl,)):
+            raise ValueError(f"body acceleration must be finite and within ±{FORCING_LIMIT:g} m/s² "
+                             f"(swirl ±{FORCING_LIMIT:g} rad/s²), got linear={linear}, swirl={swirl}")
+        if self.dim == 2 and (linear[1] != 0.0 or swirl != 0.0):
+            raise ValueError("a 2D scene (x–z plane) takes no y acceleration and no swirl")
+        if (linear, swirl) != (self.forcing.body_acceleration, self.forcing.swirl):
+            self.forcing.body_acceleration, self.forcing.swirl = linear, swirl
+            self.evaluate(0.0)
 
     def set_vortex(self, x, y, radius, strength):
-        """Stir from above: tangential acceleration (peak ``strength`` m/s², counter-clockwise
-        seen from above for > 0) on the fluid within ``radius`` m of the vertical line at (x, y)."""
+        """Stir from above: tangential acceleration (peak ``strength`` m/s², within
+        ±``FORCING_LIMIT``, counter-clockwise seen from above for > 0) on the fluid within
+        ``radius`` m of the vertical line at (x, y). 3D scenes only."""
         values = (float(x), float(y), float(radius), float(strength))
-        if not all(math.isfinite(v) for v in values) or radius <= 0.0:
-            raise ValueError(f"vortex needs finite values and radius > 0, got {values}")
+        if not all(math.isfinite(v) for v in values) or radius <= 0.0 or abs(strength) > FORCING_LIMIT:
+            raise ValueError(f"vortex needs finite values, radius > 0 and strength within "
+                             f"±{FORCING_LIMIT:g} m/s², got {values}")
+        if self.dim == 2:
+            raise ValueError("a 2D scene has no vertical axis to stir about")
         if not self._inside((x, y, 0.0), axes=(0, 1)):
-            raise ValueError(f"vortex centre ({x:g}, {y:g}) m is outside the tank")
-        self.forcing.vortex_centre = (values[0], values[1])
-        self.forcing.vortex_radius = values[2]
-        self.forcing.vortex_strength = values[3]
+            raise ValueError(f"vortex centre ({x:g}, {y:g}) m is outside the tank {self._tank_text()}")
+        f = self.forcing
+        if (f.vortex_centre, f.vortex_radius, f.vortex_strength) != (values[:2], values[2], values[3]):
+            f.vortex_centre, f.vortex_radius, f.vortex_strength = values[:2], values[2], values[3]
+            self.evaluate(0.0)
 
     def clear_vortex(self):
-        self.forcing.vortex_strength = 0.0
+        if self.forcing.vortex_strength != 0.0:
+            self.forcing.vortex_strength = 0.0
+            self.evaluate(0.0)
+
+    def _tank_text(self):
+        axes = "xyz" if self.dim == 3 else "xz"
+        return " × ".join(f"[0, {self.scene.tank_size['xyz'.index(a)]:g}]" for a in axes) + f" m ({axes})"
+
+    def rest_capacity(self):
+        """Particles the tank holds at the lattice spacing: at most this many fit at rest density."""
+        axes = (0, 1, 2) if self.dim == 3 else (0, 2)
+        return int(np.prod([int(self.scene.tank_size[a] / self.spacing + 1e-9) for a in axes]))
 
     def _inside(self, point, margin=0.0, axes=None):
         axes = axes or ((0, 1, 2) if self.dim == 3 else (0, 2))
@@ -322,46 +356,62 @@ class Solver:
 
     def add_droplet(self, centre, radius, velocity=(0.0, 0.0, 0.0)):
         """Add a ball (2D: disc) of fluid of ``radius`` m at ``centre`` (tank frame, m) moving
-        at ``velocity`` m/s. The droplet must fit inside the tank; raises ValueError (or
-        ParticleCapacityError past ``max_particles``) and changes nothing otherwise.
-        Returns the number of particles added."""
+        at ``velocity`` m/s, on the lattice of the initial blocks. Refused with a ValueError
+        saying why (ParticleCapacityError past ``max_particles``), changing nothing, if the
+        radius is below the particle spacing, the ball does not fit inside the tank, it
+        overlaps the water (closer than one spacing to a particle), the tank would then hold
+        more than ``rest_capacity``, or a 2D scene gets y ≠ 0. Returns the particles added."""
         centre = np.array(centre, float)
         velocity = np.array(velocity, float)
+        radius = float(radius)
         if centre.shape != (3,) or velocity.shape != (3,) or not (
                 np.isfinite(centre).all() and np.isfinite(velocity).all() and math.isfinite(radius)):
             raise ValueError(f"droplet needs finite 3-vectors, got centre={centre}, velocity={velocity}")
-        if self.dim == 2:
-            centre[1] = velocity[1] = 0.0
-        if radius <= 0.0 or not self._inside(centre, margin=radius):
-            raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m does not fit inside "
-                             f"the tank [0, {list(self.scene.tank_size)}] m")
-        box = lattice_points(centre - radius, centre + radius, self.spacing, self.dim)
-        points = box[((box - centre) ** 2).sum(1) <= radius * radius]
-        if len(points) == 0:
+        if radius <= 0.0:
+            raise ValueError(f"droplet radius must be positive, got {radius:g} m")
+        if radius < self.spacing:
             raise ValueError(f"droplet radius {radius:g} m is smaller than the particle spacing "
                              f"{self.spacing:g} m")
+        if self.dim == 2 and (centre[1] != 0.0 or velocity[1] != 0.0):
+            raise ValueError(f"a 2D scene lives at y = 0 (x–z plane); got y = {centre[1]:g} m, "
+                             f"vy = {velocity[1]:g} m/s")
+        if not self._inside(centre, margin=radius):
+            raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m does not fit inside "
+                             f"the tank {self._tank_text()}")
+        box = lattice_points(centre - radius, centre + radius, self.spacing, self.dim)
+        points = box[((box - centre) ** 2).sum(1) <= radius * radius]
+        if self.n + len(points) > self.rest_capacity():
+            raise ValueError(f"the tank holds at most {self.rest_capacity()} particles at rest density; "
+                             f"it has {self.n}, the droplet would add {len(points)}")
+        nearest = float(np.sqrt(((self.positions - centre) ** 2).sum(1).min())) if self.n else math.inf
+        if nearest < radius + self.spacing:
+            raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m overlaps the water "
+                             f"(a particle {nearest:.3g} m from its centre); drop it into empty space")
         self._ensure_capacity(self.n + len(points))
         self._append(points, velocity)
-        self._evaluate(0.0)
+        self.evaluate(0.0)
         return len(points)
 
-    def _forcing_vector(self):
+    def forcing_vector(self):
         f = self.forcing
         return np.array([*self.fluid.gravity, *f.body_acceleration, f.swirl, self._centre[0],
                          self._centre[1], *f.vortex_centre, f.vortex_radius, f.vortex_strength])
 
     # -------------------------------------------------------------- stepping
-    def _evaluate(self, dt_half, continuity_dt=0.0):
+    def evaluate(self, dt_half, continuity_dt=0.0):
         """Sort by cell, then density and accelerations at the current positions; ``dt_half``
         (s) extrapolates the half-step velocities to this time for viscosity, and with the
         continuity equation density advances by ``continuity_dt`` (s). With PCISPH the
         accelerations leave out pressure (it is solved for within each step)."""
-        self._sort_and_density(continuity_dt)
+        self.sort_and_density(continuity_dt)
         pressure_term = self._pressure_term if self.pressure_solver == "wcsph" else self._no_pressure
-        self._accelerations(dt_half, self._scratch3, pressure_term)
+        self.force_pass(dt_half, self._scratch3, pressure_term)
         self._accel, self._scratch3 = self._scratch3, self._accel
 
-    def _sort_and_density(self, continuity_dt=0.0):
+    def sort_and_density(self, continuity_dt=0.0):
+        """Counting-sort the particles by cell (every per-particle array follows), then build
+        the neighbour lists and density (summed, or with the continuity equation advanced by
+        ``continuity_dt`` s, 0 keeping it) and pressure at the current positions."""
         t0 = time.perf_counter()
         n, grid = self.n, self.grid
         neighbours.sort_by_cell(self._position, n, grid, self._cell, self._cell_start, self._order)
@@ -393,8 +443,8 @@ class Solver:
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
 
-    def _accelerations(self, dt_half, out, pressure_term, viscosity=None, surface_tension=None,
-                       forcing=True):
+    def force_pass(self, dt_half, out, pressure_term, viscosity=None, surface_tension=None,
+                   forcing=True):
         """One force pass (``forces.accelerations``) into ``out`` with the pressure of
         ``pressure_term`` (p/ρ², zeros for none); ``viscosity`` / ``surface_tension`` override
         whether those terms run (default: the scene's ``uses_*``), ``forcing`` whether gravity
@@ -412,7 +462,7 @@ class Solver:
                              fl.viscosity if use_viscosity else 0.0,
                              fl.surface_tension if use_surface_tension else 0.0, fl.surface_threshold,
                              use_viscosity, use_surface_tension,
-                             self._forcing_vector() if forcing else np.zeros(13), out)
+                             self.forcing_vector() if forcing else np.zeros(13), out)
         self.pass_seconds["forces"] += time.perf_counter() - t0
 
     def stable_time_step(self):
@@ -438,16 +488,28 @@ class Solver:
             return ts.dt_min
         return dt
 
+    def _checked_dt(self, dt):
+        dt = float(dt)
+        largest = self.scene.time_step.dt
+        if not math.isfinite(dt):
+            raise ValueError(f"time step must be finite, got {dt}")
+        if dt <= 0.0:
+            raise ValueError(f"time step must be positive, got {dt:g} s")
+        if dt > largest:
+            raise ValueError(f"time step {dt:g} s is above the scene's largest, time_step.dt = {largest:g} s")
+        return dt
+
     def step(self, dt=None):
         """Advance one time step (``dt`` s, default from the scene's time-step control);
         returns the Δt actually taken."""
-        dt = self._next_dt() if dt is None else float(dt)
+        dt = self._next_dt() if dt is None else self._checked_dt(dt)
         n = self.n
         for name in STATE:
             np.copyto(getattr(self, f"_backup_{name}")[:n], getattr(self, f"_{name}")[:n])
         backup_ids = self._ids[:n].copy()
         for attempt in range(MAX_RETRIES + 1):
-            if self._try_step(dt):
+            failure = self._try_step(dt)
+            if failure is None:
                 self.time += dt
                 self.steps += 1
                 self.last_dt = dt
@@ -458,104 +520,49 @@ class Solver:
             # the failed try re-sorted the rows: lists, volumes and p/ρ² must match the restored
             # rows again (continuity density and PCISPH read them); an evolved ρ is kept as
             # restored, a summed one comes out as it was
-            self._sort_and_density(0.0)
+            self.sort_and_density(0.0)
             self.retries += 1
             dt /= 4.0
-        self._evaluate(0.0)
+        self.evaluate(0.0)
         raise SimulationDiverged(
-            f"scene {self.scene.name}: the state turned non-finite at t = {self.time:.6g} s even with "
+            f"scene {self.scene.name}: {failure} at t = {self.time:.6g} s even with "
             f"Δt = {dt * 4:.3g} s after {MAX_RETRIES} retries; the explicit solver cannot integrate "
             f"k = {self.fluid.stiffness:g} m²/s², μ = {self.fluid.viscosity:g} Pa·s with these settings")
 
     def _try_step(self, dt):
-        if self.pressure_solver == "pcisph":
-            self._pcisph_step(dt)
-        else:
-            self._wcsph_step(dt)
-        _, _, bad = integration.motion_extremes(self._velocity, self._accel, self.n)
-        return bad == 0
-
-    def _wcsph_step(self, dt):
-        """Kick-drift-kick leap-frog with p = k(ρ − ρ₀) (model.md 4.3, 5.1–5.3). With the
-        continuity equation ρ advances with x: half of Δt dρ/dt at the old positions, half at
-        the new ones, both from the step's drift velocity, which keeps the scheme symmetric in
-        time (the rate at the new positions alone gained 11 % of the energy in
-        ``test_pressure_force_conserves_energy_with_continuity_density``; this keeps it within 0.1 %)."""
-        t0 = time.perf_counter()
-        n = self.n
-        integration.kick(self._velocity, self._accel, n, 0.5 * dt, self._velocity)
-        integration.drift_and_collide(self._position, self._velocity, n, dt, self._centre,
-                                      self._half_extent, self.fluid.restitution)
-        if self.continuity_density:
-            # dρ/dt from the displacement actually made, (x_{t+Δt} − x_t)/Δt, which includes the
-            # walls' push-back (the velocity alone misses it, and density would drift at walls);
-            # half of Δt at the old positions and lists here, half at the new ones in _evaluate;
-            # _backup_position holds x_t (``step`` saves it before every try)
-            fl = self.fluid
-            np.subtract(self._position[:n], self._backup_position[:n], out=self._drift_velocity[:n])
-            self._drift_velocity[:n] /= dt
-            forces.advance_density(self._backup_position, self._drift_velocity, n, self._neighbour_list,
-                                   self._stride, self._neighbour_count, fl.support_radius,
-                                   fl.particle_mass, kernel_constants(self.dim, fl.support_radius).spiky,
-                                   0.5 * dt, self._density)
-        self.pass_seconds["integrate"] += time.perf_counter() - t0
-        self._evaluate(0.5 * dt, continuity_dt=0.5 * dt)
-        t1 = time.perf_counter()
-        integration.kick(self._velocity, self._accel, n, 0.5 * dt, self._velocity)
-        self.pass_seconds["integrate"] += time.perf_counter() - t1
-
-    def _pcisph_step(self, dt):
-        """One PCISPH step (Solenthaler & Pajarola 2009, algorithm 1; see ``pcisph``).
-
-        Lists and densities at x_t come from the previous step's end (or ``_evaluate``);
-        on exit ``_accel`` holds the total acceleration used, for the Δt limits."""
-        n, fl, pc = self.n, self.fluid, self.scene.pcisph
-        kc = kernel_constants(self.dim, fl.support_radius)
-        self._accelerations(0.0, self._accel_np, self._no_pressure)  # viscosity, σ, gravity, user
-        t0 = time.perf_counter()
-        delta = self._pcisph_delta / (dt * dt)
-        self._pressure[:n] = 0.0
-        self._accel_pressure[:n] = 0.0
-        total = self._accel
-        for iteration in range(1, pc.max_iterations + 1):
-            np.add(self._accel_np[:n], self._accel_pressure[:n], out=total[:n])
-            pcisph.predict_positions(self._position, self._velocity, total, n, dt, self._centre,
-                                     self._half_extent, self._predicted)
-            pcisph.correct_pressure(self._predicted, n, self._neighbour_list, self._stride,
-                                    self._neighbour_count, fl.support_radius, fl.particle_mass,
-                                    kc.poly6, fl.rest_density, delta, self._pressure,
-                                    self._predicted_density, self._pressure_term, self._compression)
-            self._accelerations(0.0, self._accel_pressure, self._pressure_term, viscosity=False,
-                                surface_tension=False, forcing=False)
-            self.last_compression = pcisph.max_compression(self._compression, n)
-            if iteration >= pc.min_iterations and self.last_compression < pc.density_error_target:
-                break
-        self.last_iterations = iteration
-        np.add(self._accel_np[:n], self._accel_pressure[:n], out=total[:n])
-        t1 = time.perf_counter()
-        self.pass_seconds["pressure_solve"] += t1 - t0
-        integration.kick(self._velocity, total, n, dt, self._velocity)  # semi-implicit Euler
-        integration.drift_and_collide(self._position, self._velocity, n, dt, self._centre,
-                                      self._half_extent, fl.restitution)
-        self.pass_seconds["integrate"] += time.perf_counter() - t1
-        self._sort_and_density()  # lists and densities at x_{t+Δt}: read now, used next step
+        """One try of a step; the reason it is not kept, or None."""
+        drift_speed = PRESSURE_STEPS[self.pressure_solver](self, dt)
+        vmax, _, bad = integration.motion_extremes(self._velocity, self._accel, self.n)
+        if bad:
+            return "the state turned non-finite"
+        h = self.fluid.support_radius
+        vmax = max(vmax, drift_speed)  # a wall may have stopped a particle that crossed the tank
+        if vmax * dt > MAX_TRAVEL * h:
+            return f"a particle moved {vmax * dt / h:.3g} support radii in one step (|v| = {vmax:.3g} m/s)"
+        ratio = float(self._density[:self.n].max()) / self.fluid.rest_density if self.n else 0.0
+        if ratio > MAX_DENSITY_RATIO:
+            return f"a density reached {ratio:.3g} ρ₀"
+        return None
 
     def advance(self, duration, deadline=None):
         """Advance by ``duration`` simulated seconds in as many steps as Δt needs (the last
         one shortened to land exactly); returns the number of steps.
 
-        ``deadline`` (a ``time.perf_counter()`` value) stops early once a step ends after
-        it, leaving the rest of ``duration`` unsimulated: a real-time caller then falls
-        behind in simulated time instead of piling up lag."""
+        ``deadline`` (a ``time.perf_counter()`` value) stops early, after at least one
+        step, once the next step would likely end after it (it would take as long as the
+        last one), leaving the rest of ``duration`` unsimulated: a real-time caller then
+        falls behind in simulated time instead of piling up lag, and gets a state each
+        period."""
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be finite and ≥ 0, got {duration}")
         end = self.time + duration
         substeps = 0
         while self.time < end - 1e-12:
-            dt = self._next_dt()
-            self.step(min(dt, end - self.time))
+            t0 = time.perf_counter()
+            self.step(min(self._next_dt(), end - self.time))
             substeps += 1
-            if deadline is not None and time.perf_counter() > deadline:
+            now = time.perf_counter()
+            if deadline is not None and now + (now - t0) > deadline:
                 break
         if substeps and self.time >= end - 1e-12:
             self.time = end  # remove the rounding of the summed steps

@@ -1,0 +1,55 @@
+"""Square (2D, x–z plane) and cubic lattices: how blocks and droplets are filled."""
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels import kernel_constants
+from .parameters import FluidParameters
+
+
+def lattice_spacing(fluid: FluidParameters, dim: int) -> float:
+    """Spacing of a square/cubic lattice whose kernel-sum density (4.17) equals ρ₀, m.
+
+    The rest spacing (m/ρ₀)^(1/dim) gives a lattice density a few per cent off
+    ρ₀ (3D defaults: 961 kg/m³); starting from this spacing instead keeps the
+    initial block at rest rather than contracting."""
+    h = fluid.support_radius
+    c = kernel_constants(dim, h).poly6
+    d2 = (lattice_offsets(dim, int(h / fluid.rest_spacing(dim)) + 3) ** 2).sum(1)
+
+    def density(s):
+        q = np.clip(h * h - d2 * s * s, 0.0, None)
+        return fluid.particle_mass * c * (q ** 3).sum()
+
+    lo, hi = 0.5 * fluid.rest_spacing(dim), 2.0 * fluid.rest_spacing(dim)
+    for _ in range(60):  # density falls with spacing: bisect
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if density(mid) > fluid.rest_density else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def lattice_offsets(dim, reach):
+    """(m, 3) offsets, in lattice spacings, of a square (2D: x–z) or cubic lattice within
+    ``reach`` spacings along each axis."""
+    r = np.arange(-reach, reach + 1)
+    grid = np.stack(np.meshgrid(*([r] * dim), indexing="ij"), -1).reshape(-1, dim).astype(float)
+    out = np.zeros((len(grid), 3))
+    out[:, [0, 2] if dim == 2 else [0, 1, 2]] = grid
+    return out
+
+
+def lattice_points(lo, hi, spacing, dim):
+    """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m),
+    centred in it: as many as fit, so the fluid starts at rest density, never compressed
+    (stretching the lattice to fill the box would start it up to 1/count compressed)."""
+    axes = []
+    for k in range(3):
+        if dim == 2 and k == 1:
+            axes.append(np.zeros(1))
+            continue
+        extent = hi[k] - lo[k]
+        count = max(1, int(extent / spacing + 1e-9))
+        margin = 0.5 * (extent - count * spacing)
+        axes.append(lo[k] + margin + (np.arange(count) + 0.5) * spacing)
+    grid = np.meshgrid(*axes, indexing="ij")
+    return np.stack([g.ravel() for g in grid], 1)

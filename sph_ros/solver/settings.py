@@ -1,0 +1,80 @@
+"""What a scene gives the solver: typed settings, validated by ``sph_ros.scene`` (SI units).
+
+Kept in the solver package so that the solver depends on no loader: the YAML
+side (``sph_ros.scene``) builds these, the solver reads them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from .parameters import FluidParameters
+
+
+@dataclass(frozen=True)
+class TimeStepSettings:
+    """``mode`` "fixed" steps by ``dt`` (s) exactly; "adaptive" takes the largest step the
+    explicit limits allow, scaled by ``cfl_factor`` λ, clipped to [``dt_min``, ``dt``]."""
+
+    mode: str = "adaptive"
+    dt: float = 0.01
+    cfl_factor: float = 0.4
+    dt_min: float = 1.0e-6
+
+
+@dataclass(frozen=True)
+class PcisphSettings:
+    """Predictor-corrector iterations (Solenthaler & Pajarola 2009): iterate until the largest
+    predicted compression max(ρ*/ρ₀ − 1) is below ``density_error_target``, at least
+    ``min_iterations`` and at most ``max_iterations`` times."""
+
+    density_error_target: float = 0.01
+    min_iterations: int = 3
+    max_iterations: int = 50
+
+
+PRESSURE_SOLVERS = ("wcsph", "pcisph")
+DENSITY_METHODS = ("summation", "continuity")
+
+
+@dataclass(frozen=True)
+class FluidBlock:
+    """An axis-aligned box of fluid between corners ``min`` and ``max`` (m, 3 components)."""
+
+    min: tuple
+    max: tuple
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the solver needs to build the initial state (SI units)."""
+
+    name: str
+    source: str
+    description: str
+    dim: int
+    tank_size: tuple                     # (Lx, Ly, Lz) m; Ly = 0 in 2D
+    blocks: tuple                        # FluidBlock, ...
+    fluid: FluidParameters
+    viscosity_enabled: bool = True
+    surface_tension_enabled: bool = True
+    time_step: TimeStepSettings = field(default_factory=TimeStepSettings)
+    max_particles: int = 200_000
+    pressure_solver: str = "wcsph"       # wcsph (model.md) or pcisph
+    pcisph: PcisphSettings = field(default_factory=PcisphSettings)
+    # "summation": ρ = Σ m W_poly6 (model.md 4.17); "continuity": WCSPH evolves
+    # dρ/dt = Σ m (u_i − u_j)·∇W_spiky (u: a step's displacement over Δt), the force's own
+    # gradient, so that the pressure force
+    # conserves energy (with summation it does not: the Poly6 sum and the Spiky gradient
+    # do not match, and stiff fluids gain energy)
+    density: str = "summation"
+    # model.md keeps p = k(ρ − ρ₀) < 0 (cohesion); false clamps p ≥ 0, so a free surface,
+    # whose kernel sum falls short of ρ₀, does not start under tension
+    negative_pressure: bool = True
+
+    def scaled(self, factor: float) -> "Scene":
+        """The same scene with tank and blocks scaled by ``factor`` (more particles, same fluid)."""
+        def s(v):
+            return tuple(c * factor for c in v)
+        return replace(self, tank_size=s(self.tank_size),
+                       blocks=tuple(FluidBlock(s(b.min), s(b.max)) for b in self.blocks),
+                       max_particles=max(self.max_particles, int(self.max_particles * factor ** self.dim)))
