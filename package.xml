@@ -7,6 +7,7 @@
   <maintainer email="maintainers@sph-ros.org">sph_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -19,8 +20,12 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- pip-only, no rosdep key: mcap (MCAP writer/reader, PyPI "mcap") and rerun-sdk (Rerun
+       logging, PyPI "rerun-sdk"); requirements.txt pins them with the rest -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- pip-only test tools: rosbags (an independent MCAP/CDR reader) and ruff (lint) -->
 
   <export>
     <build_type>ament_python</build_type>
