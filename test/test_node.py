@@ -340,6 +340,15 @@ def test_signal_during_the_first_compile_exits_at_once(ros, tmp_path, sig):
     assert "stopped during start-up" in output(proc) and "solver ready" not in output(proc)
 
 
+@pytest.mark.parametrize("args, words", [(("-p", "pressure_solver:=sph"), "pressure_solver must be one of"),
+                                         (("-p", "stiffness:=-5.0"), "stiffness"),
+                                         (("-p", "scene:=no_such_scene"), "unknown scene")])
+def test_unusable_start_parameters_say_why(ros, args, words):
+    proc = start("tank", *args)
+    assert proc.wait(60) == 2, output(proc)
+    assert "cannot start" in output(proc) and words in output(proc) and "Traceback" not in output(proc)
+
+
 def test_use_sim_time_stamps(ros):
     """With use_sim_time and no /clock the stamps stay at zero: the node clock is used."""
     proc = start("tank", "-p", f"scene:={SCENE}", "-p", "use_sim_time:=true")

@@ -11,6 +11,13 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+# Chunks the SDK flushes into an .rrd file: every chunk it writes leaves some bytes in the
+# process until the file is closed, so small frequent chunks (Rerun's default tick is 0.2 s,
+# a chunk per entity per tick) grow memory steadily: measured 2.6 MB/min with the node's
+# series and points, 1 MB/min for 8 scalars at 5 Hz. A 2 s tick for files cut the scalars'
+# growth to 0.03–0.05 MB/min (node_bench --soak in the README). Live viewers keep the default.
+FILE_FLUSH_TICK_S = 2.0
+
 SERIES = ("realtime_factor", "dt_s", "substeps", "max_density_error", "mean_density_error",
           "kinetic_energy_j", "particles")
 
@@ -52,7 +59,8 @@ class RerunLogger:
 
     def __init__(self, target, tank_size, particle_radius, colour_field="speed",
                  application_id="sph_ros"):
-        self.rec = rr.RecordingStream(application_id)
+        batching = rr.ChunkBatcherConfig(flush_tick=FILE_FLUSH_TICK_S) if target.endswith(".rrd") else None
+        self.rec = rr.RecordingStream(application_id, batcher_config=batching)
         self.target = target
         self.url = None
         if target == "serve":

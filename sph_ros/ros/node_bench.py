@@ -2,6 +2,7 @@
 
     node_bench --particles 5000 20000 50000 --seconds 10
     node_bench --particles 20000 --recorders none mcap-zstd mcap-lz4 mcap-none rerun all
+    node_bench --soak 3600 --recorders all --out runs/soak    # memory over an hour of recording
 
 
 For each size it writes a scene scaled from ``--scene`` to about that many
@@ -11,7 +12,9 @@ subscriber in this process: the achieved publish rate, the end-to-end latency
 from /diagnostics (publish time per message, step time, real-time factor) and
 the node's CPU use. With ``--recorders`` it also runs each recorder set-up and
 reports the recorded file sizes per minute. Prints one JSON object per run and
-a summary table.
+a summary table. ``--soak SECONDS`` instead runs the scene as written for that
+long and samples the node's resident memory: one JSON object with the samples
+and the growth rate over the second half (least squares, MB/h).
 """
 from __future__ import annotations
 
@@ -104,7 +107,7 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
             node.destroy_subscription(s)
         proc.send_signal(signal.SIGINT)
         proc.wait(30)
-    values = [{kv.key: float(kv.value) for kv in d.status[0].values} for d in diags if d.status]
+    values = [numeric_values(d) for d in diags if d.status]
 
     def mean(key):
         return sum(v[key] for v in values) / len(values) if values else float("nan")
@@ -118,6 +121,59 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
             "recorder_dropped": mean("recorder_dropped") if values and "recorder_dropped" in values[0] else 0.0}
 
 
+def numeric_values(diag):
+    """The numeric key-values of a /diagnostics status (some, like pressure_solver, are words)."""
+    out = {}
+    for kv in diag.status[0].values:
+        try:
+            out[kv.key] = float(kv.value)
+        except ValueError:
+            pass
+    return out
+
+
+def growth_mb_per_hour(samples):
+    """Least-squares slope of RSS (MB) against time (s) over the second half of ``samples``, in MB/h."""
+    half = samples[len(samples) // 2:]
+    t = [x[0] for x in half]
+    m = [x[1] for x in half]
+    tm, mm = sum(t) / len(t), sum(m) / len(m)
+    var = sum((a - tm) ** 2 for a in t)
+    return 3600.0 * sum((a - tm) * (b - mm) for a, b in zip(t, m)) / var if var > 0 else float("nan")
+
+
+def soak(exe, scene_path, seconds, node, extra_args=(), files=(), interval=10.0):
+    """Run the node for ``seconds`` and sample its resident memory every ``interval`` s."""
+    proc = subprocess.Popen([exe, "--ros-args", "-p", f"scene:={scene_path}", *extra_args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+    diags = []
+    sub = node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    samples = []
+    try:
+        end = time.monotonic() + 300
+        while not diags and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        if not diags:
+            raise RuntimeError(f"no diagnostics from {exe} within 300 s")
+        watched = psutil.Process(proc.pid)
+        t0 = next_sample = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            rclpy.spin_once(node, timeout_sec=0.2)
+            if time.monotonic() >= next_sample:
+                samples.append((round(time.monotonic() - t0, 1), watched.memory_info().rss / 1e6))
+                next_sample += interval
+            del diags[:-5]
+        last = numeric_values(diags[-1]) if diags else {}
+    finally:
+        node.destroy_subscription(sub)
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(60)
+    return {"exit_code": rc, "seconds": seconds, "rss_mb_start": samples[0][1], "rss_mb_end": samples[-1][1],
+            "rss_mb_max": max(m for _, m in samples), "growth_mb_per_hour_second_half": growth_mb_per_hour(samples),
+            "realtime_factor_last": last.get("realtime_factor"), "recorder_dropped": last.get("recorder_dropped"),
+            "file_mb": {str(f): f.stat().st_size / 1e6 for f in files if f.exists()}, "rss_samples": samples}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", default="dam_break_3d")
@@ -125,6 +181,11 @@ def main(argv=None):
     p.add_argument("--seconds", type=float, default=10.0, help="measuring window per size")
     p.add_argument("--recorders", nargs="+", default=["none"], choices=sorted(RECORDERS),
                    help="recorder set-ups to compare (each a separate run)")
+    p.add_argument("--soak", type=float, metavar="SECONDS",
+                   help="run the scene as written this long per recorder set-up, sampling the node's memory")
+    p.add_argument("--decimation", type=int, nargs=2, default=(6, 12), metavar=("MCAP", "RERUN"),
+                   help="with --soak: record every k-th cloud to the bag and to Rerun")
+    p.add_argument("--out", help="with --soak: keep the recorded files in this folder")
     args = p.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     exe = str(Path(sys.argv[0]).resolve().parent / "tank")
@@ -132,6 +193,19 @@ def main(argv=None):
         raise SystemExit(f"{exe} not found: run node_bench from install/sph_ros/lib/sph_ros")
     rclpy.init()
     node = Node("node_bench")
+    if args.soak:
+        out = Path(args.out or tempfile.mkdtemp())
+        out.mkdir(parents=True, exist_ok=True)
+        for name in args.recorders:
+            extra, files = recorder_args(name, out)
+            extra += ["-p", f"mcap_decimation:={args.decimation[0]}", "-p", f"rerun_decimation:={args.decimation[1]}"]
+            row = {"scene": args.scene, "recorders": name, "mcap_decimation": args.decimation[0],
+                   "rerun_decimation": args.decimation[1],
+                   **soak(exe, resolve_scene_path(args.scene), args.soak, node, extra, files)}
+            print(json.dumps(row), flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.particles:

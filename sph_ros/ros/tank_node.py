@@ -31,6 +31,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterEvent, ParameterType, SetParametersResult)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -467,7 +468,11 @@ def run(stop, args=None):
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = TankNode(stop)
+        try:
+            node = TankNode(stop)
+        except (ValueError, ParameterException) as exc:  # a scene or parameter that cannot be used
+            print(f"[tank] cannot start: {exc}", file=sys.stderr, flush=True)
+            return 2
         executor = MultiThreadedExecutor(num_threads=2)
         executor.add_node(node)
         while rclpy.ok() and not stop:
