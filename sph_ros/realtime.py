@@ -43,6 +43,10 @@ class Snapshot:
     kinetic_energy: float    # J (2D: J per metre of depth)
     max_density_error: float   # max |ρ/ρ₀ − 1|
     mean_density_error: float  # mean |ρ/ρ₀ − 1|
+    iterations: int = 0        # PCISPH corrections or DFSPH density-solve iterations, last step
+    divergence_iterations: int = 0   # DFSPH divergence-solve iterations, last step
+    density_solve_error: float = 0.0  # PCISPH max / DFSPH mean predicted compression after them
+    divergence_error: float = 0.0     # DFSPH mean Dρ/Dt Δt/ρ₀ after its solve
 
     @classmethod
     def of(cls, solver, serial):
@@ -50,7 +54,8 @@ class Snapshot:
         return cls(solver.positions.copy(), solver.velocities.copy(), solver.densities.copy(),
                    solver.pressures.copy(), solver.time, time.time(), serial, solver.last_dt,
                    solver.retries, solver.dt_floor_hits, solver.pressure_solver, solver.fluid,
-                   solver.kinetic_energy(), worst, mean)
+                   solver.kinetic_energy(), worst, mean, solver.last_iterations,
+                   solver.last_divergence_iterations, solver.last_compression, solver.last_divergence_error)
 
 
 class Request:

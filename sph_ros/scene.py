@@ -19,11 +19,12 @@ import yaml
 
 from .solver import Solver
 from .solver.parameters import FLUID_PARAMETERS, FluidParameters
-from .solver.settings import (DENSITY_METHODS, PRESSURE_SOLVERS, FluidBlock, PcisphSettings, Scene,
-                              TimeStepSettings)
+from .solver.settings import (DENSITY_METHODS, KERNELS, PRESSURE_SOLVERS, SOLVERS_OF_KERNEL, WALLS,
+                              DfsphSettings, FluidBlock, PcisphSettings, Scene, TimeStepSettings)
 
-__all__ = ["SceneError", "Scene", "FluidBlock", "TimeStepSettings", "PcisphSettings", "PRESSURE_SOLVERS",
-           "DENSITY_METHODS", "load_scene", "load_solver", "available_scenes", "scene_directory"]
+__all__ = ["SceneError", "Scene", "FluidBlock", "TimeStepSettings", "PcisphSettings", "DfsphSettings",
+           "PRESSURE_SOLVERS", "DENSITY_METHODS", "KERNELS", "WALLS", "SOLVERS_OF_KERNEL", "load_scene", "load_solver",
+           "available_scenes", "scene_directory"]
 
 
 class SceneError(ValueError):
@@ -44,6 +45,10 @@ SCHEMA = {
     "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int},
     "density": str,
     "negative_pressure": bool,
+    "kernel": str,
+    "walls": str,
+    "dfsph": {"density_error_target": float, "divergence_error_target": float, "min_iterations": int,
+              "max_iterations": int},
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
 
@@ -62,7 +67,7 @@ def scene_directory() -> Path:
 
 def available_scenes():
     """Names of the runnable scenes shipped in ``config/scenes``."""
-    return sorted(p.stem for p in scene_directory().glob("*.yaml") if p.stem != "defaults")
+    return sorted(p.stem for p in scene_directory().glob("*.yaml") if not p.stem.startswith("defaults"))
 
 
 def resolve_scene_path(name_or_path, relative_to=None) -> Path:
@@ -193,6 +198,24 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
     if density == "continuity" and negative_pressure:
         raise SceneError(f"{source}: density: continuity needs negative_pressure: false (under tension an "
                          f"evolved density has no lower bound and falls through zero in splashes)")
+    kernel = data.get("kernel", "mueller2003")
+    if kernel not in KERNELS:
+        raise SceneError(f"{source}: kernel must be one of {KERNELS}, got {kernel!r}")
+    if solver_name not in SOLVERS_OF_KERNEL[kernel]:
+        raise SceneError(f"{source}: pressure_solver {solver_name!r} does not run on kernel {kernel!r} "
+                         f"(it runs {', '.join(SOLVERS_OF_KERNEL[kernel])})")
+    walls = data.get("walls", "clamp")
+    if walls not in WALLS:
+        raise SceneError(f"{source}: walls must be one of {WALLS}, got {walls!r}")
+    if walls == "volume" and kernel != "cubic_spline":
+        raise SceneError(f"{source}: walls: volume is tabulated for kernel: cubic_spline only")
+    if density == "continuity" and solver_name == "dfsph":
+        raise SceneError(f"{source}: density: continuity is WCSPH's; DFSPH sums density and solves for it")
+    df = DfsphSettings(**data.get("dfsph", {}))
+    if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
+            and 1 <= df.min_iterations <= df.max_iterations <= 1000):
+        raise SceneError(f"{source}: dfsph needs 0 < density_error_target, divergence_error_target < 0.1 and "
+                         f"1 ≤ min_iterations ≤ max_iterations ≤ 1000")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),
@@ -200,7 +223,9 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
                  time_step=replace(ts, dt=float(ts.dt), cfl_factor=float(ts.cfl_factor), dt_min=float(ts.dt_min)),
                  max_particles=max_particles, pressure_solver=solver_name,
                  pcisph=replace(pc, density_error_target=float(pc.density_error_target)),
-                 density=density, negative_pressure=negative_pressure)
+                 density=density, negative_pressure=negative_pressure, kernel=kernel, walls=walls,
+                 dfsph=replace(df, density_error_target=float(df.density_error_target),
+                               divergence_error_target=float(df.divergence_error_target)))
 
 
 def load_solver(name_or_path="dam_break_3d", overrides=None, **solver_options) -> Solver:

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from sph_ros.solver.cubic_spline import cubic, cubic_constant, cubic_gradient_factor, cubic_laplacian
 from sph_ros.solver.kernels import (kernel_constants, poly6, poly6_gradient_factor, poly6_laplacian,
                                     spiky, spiky_gradient_factor, viscosity_kernel,
                                     viscosity_laplacian)
@@ -100,3 +101,30 @@ def test_kernels_vanish_outside_support():
     assert spiky(1.0001 * H, H, c.spiky) == 0.0
     assert spiky_gradient_factor(0.0, H, c.spiky) == 0.0  # no direction at r = 0
     assert viscosity_laplacian(H, H, c.viscosity_laplacian) == 0.0
+
+
+# ------------------------------------------------------------------ cubic spline (M4)
+def _cubic_point(dim, rng):
+    """A point inside the support but off the kink at q = ½ (finite differences across it are off)."""
+    while True:
+        x = _point(dim, rng)
+        if abs(np.linalg.norm(x) / H - 0.5) > 0.02:
+            return x
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_cubic_spline_integrates_to_one_and_matches_its_derivatives(dim):
+    sigma = cubic_constant(dim, H)
+    assert radial_integral(lambda r: cubic(r, H, sigma), dim) == pytest.approx(1, abs=1e-6)
+    rng = np.random.default_rng(20 + dim)
+    w = lambda p: cubic(float(np.linalg.norm(p)), H, sigma)  # noqa: E731
+    for _ in range(30):
+        x = _cubic_point(dim, rng)
+        r = float(np.linalg.norm(x))
+        fd = _fd_gradient(w, x)
+        np.testing.assert_allclose(cubic_gradient_factor(r, H, sigma) * x, fd, rtol=1e-5,
+                                   atol=1e-6 * np.abs(fd).max())
+        assert cubic_laplacian(r, H, sigma, float(dim)) == pytest.approx(_fd_laplacian(w, x, dim), rel=1e-3,
+                                                                         abs=1e-4 * sigma / H**2)
+    assert cubic(H, H, sigma) == 0.0 and cubic_gradient_factor(0.0, H, sigma) == 0.0
+    assert cubic(0.0, H, sigma) == sigma  # W(0) = σ

@@ -16,6 +16,8 @@ class SlowSolver:
         self.fluid, self.pressure_solver = real.fluid, real.pressure_solver
         self.cost, self.time, self.steps, self.n = cost, 0.0, 0, 1
         self.last_dt, self.retries, self.dt_floor_hits = 0.0, 0, 0
+        self.last_iterations = self.last_divergence_iterations = 0
+        self.last_compression = self.last_divergence_error = 0.0
         self.positions = self.velocities = np.zeros((1, 3))
         self.densities = self.pressures = np.zeros(1)
         self.calls = []

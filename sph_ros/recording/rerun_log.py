@@ -19,7 +19,8 @@ import rerun.blueprint as rrb
 FILE_FLUSH_TICK_S = 2.0
 
 SERIES = ("realtime_factor", "dt_s", "substeps", "max_density_error", "mean_density_error",
-          "kinetic_energy_j", "particles")
+          "kinetic_energy_j", "particles", "solver_iterations", "divergence_iterations", "density_solve_error",
+          "divergence_error")
 
 
 def colour_map(values, low=None, high=None):
@@ -46,6 +47,10 @@ def blueprint():
                 rrb.TimeSeriesView(name="substeps per period", origin="/metrics/substeps"),
                 rrb.TimeSeriesView(name="kinetic energy (J)", origin="/metrics/kinetic_energy_j"),
                 rrb.TimeSeriesView(name="particles", origin="/metrics/particles"),
+                rrb.TimeSeriesView(name="pressure-solve iterations",
+                                   contents=["/metrics/solver_iterations", "/metrics/divergence_iterations"]),
+                rrb.TimeSeriesView(name="pressure-solve errors",
+                                   contents=["/metrics/density_solve_error", "/metrics/divergence_error"]),
                 rrb.TextLogView(name="commands", origin="/events"),
             ),
             column_shares=[3, 2],

@@ -44,7 +44,7 @@ from visualization_msgs.msg import Marker
 
 from ..realtime import RealtimeLoop
 from ..recording.bag import Qos
-from ..scene import PRESSURE_SOLVERS, load_scene
+from ..scene import PRESSURE_SOLVERS, SOLVERS_OF_KERNEL, load_scene
 from ..solver import FLUID_PARAMETERS, Solver
 from ..solver.solver import check_fluid_change
 from . import messages
@@ -229,8 +229,9 @@ class TankNode(Node):
                                                     0.0, 1000.0))
         d("droplet_radius", 0.04, _float_descriptor("radius of a droplet, m", 0.005, 1.0))
         d("pressure_solver", scene.pressure_solver, ParameterDescriptor(
-            type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), Müller et al. 2003) or "
-                                   "pcisph (Solenthaler & Pajarola 2009); switchable while running"))
+            type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), Müller et al. 2003) or pcisph "
+                                   "(Solenthaler & Pajarola 2009) on kernel mueller2003, dfsph (Bender & "
+                                   "Koschier 2015) on cubic_spline; switchable while running within a kernel"))
         d("mcap_path", "", ParameterDescriptor(
             type=text, read_only=True, description="the .mcap to record (rosbag2-compatible); empty = off"))
         d("mcap_compression", "zstd", ParameterDescriptor(
@@ -264,6 +265,10 @@ class TankNode(Node):
         for name, value in values.items():
             if name in CHOICES and value not in CHOICES[name]:
                 return f"{name} must be one of {', '.join(CHOICES[name])}, got {value!r}"
+            runs = SOLVERS_OF_KERNEL[self.scene.kernel]
+            if name == "pressure_solver" and value not in runs:
+                return (f"scene {self.scene.name} uses kernel {self.scene.kernel}, which runs "
+                        f"{', '.join(runs)}, not {value}")
             if name == "point_fields":
                 try:
                     messages.check_point_fields([f for f in value if f])
@@ -422,7 +427,9 @@ class TankNode(Node):
             self.recorder.series(snap.sim_time, stamp, {
                 "particles": len(snap.positions), "dt_s": snap.dt,
                 "max_density_error": snap.max_density_error, "mean_density_error": snap.mean_density_error,
-                "kinetic_energy_j": snap.kinetic_energy})
+                "kinetic_energy_j": snap.kinetic_energy, "solver_iterations": snap.iterations,
+                "divergence_iterations": snap.divergence_iterations,
+                "density_solve_error": snap.density_solve_error, "divergence_error": snap.divergence_error})
 
     def _publish_diagnostics(self):
         st, snap = self.loop.stats(), self.loop.latest
@@ -445,7 +452,10 @@ class TankNode(Node):
                   "new_states_per_s": st["advances"] / st["wall"], "realtime_factor": rtf,
                   "max_density_error": snap.max_density_error, "mean_density_error": snap.mean_density_error,
                   "kinetic_energy_j": snap.kinetic_energy, "sim_time_s": snap.sim_time,
-                  "pressure_solver": snap.pressure_solver, "viscosity": snap.fluid.viscosity,
+                  "pressure_solver": snap.pressure_solver, "solver_iterations": snap.iterations,
+                  "divergence_iterations": snap.divergence_iterations,
+                  "density_solve_error": snap.density_solve_error, "divergence_error": snap.divergence_error,
+                  "viscosity": snap.fluid.viscosity,
                   "surface_tension": snap.fluid.surface_tension, "stiffness": snap.fluid.stiffness,
                   "steps_redone": snap.steps_redone,
                   "dt_min_hits": snap.dt_min_hits, "recorder_dropped": self.recorder.dropped}

@@ -140,26 +140,16 @@ def _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume,
 
 
 @njit(inline="always", cache=True)
-def _acceleration(i, position, density, sums, viscosity, surface_tension, threshold,
-                  forcing, accel):
-    """a_i = (f^p + f^v + f^g + f^s + f^user)/ρ_i (4.16) from the pair sums.
+def external_acceleration(i, position, forcing):
+    """Gravity and the user's forcing on particle i, m/s².
 
-    ``forcing`` (float64[13], see ``Solver._forcing_vector``): gravity (3, m/s²),
+    ``forcing`` (float64[13], see ``Solver.forcing_vector``): gravity (3, m/s²),
     body acceleration (3, m/s²), swirl angular acceleration α (rad/s²) about the
     vertical axis through (x, y) (m), vortex centre x, y and radius (m) and
     strength (m/s²)."""
-    pax, pay, paz, vx, vy, vz, nx, ny, nz, lap = sums
-    rho = density[i]
-    ax = pax + viscosity * vx / rho + forcing[0] + forcing[3]
-    ay = pay + viscosity * vy / rho + forcing[1] + forcing[4]
-    az = paz + viscosity * vz / rho + forcing[2] + forcing[5]
-    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if surface_tension > 0.0 and norm >= threshold and norm > 0.0:
-        # f^s = −σ ∇²c n/|n| (4.32), only near the surface (4.33)
-        s = -surface_tension * lap / (norm * rho)
-        ax += s * nx
-        ay += s * ny
-        az += s * nz
+    ax = forcing[0] + forcing[3]
+    ay = forcing[1] + forcing[4]
+    az = forcing[2] + forcing[5]
     # swirl of the whole fluid: α ẑ × (x − axis)
     rx, ry = position[i, 0] - forcing[7], position[i, 1] - forcing[8]
     ax -= forcing[6] * ry
@@ -173,7 +163,31 @@ def _acceleration(i, position, density, sums, viscosity, surface_tension, thresh
             w = forcing[12] * 4.0 * u * (1.0 - u) / d
             ax -= w * qy
             ay += w * qx
-    accel[i, 0], accel[i, 1], accel[i, 2] = ax, ay, az
+    return ax, ay, az
+
+
+@njit(inline="always", cache=True)
+def surface_tension_acceleration(surface_tension, threshold, nx, ny, nz, lap, rho):
+    """f^s/ρ with f^s = −σ ∇²c n/|n| (Müller et al. 2003's colour field), only where the
+    colour gradient |n| exceeds ``threshold`` (near the surface), m/s²."""
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if surface_tension > 0.0 and norm >= threshold and norm > 0.0:
+        s = -surface_tension * lap / (norm * rho)
+        return s * nx, s * ny, s * nz
+    return 0.0, 0.0, 0.0
+
+
+@njit(inline="always", cache=True)
+def _acceleration(i, position, density, sums, viscosity, surface_tension, threshold,
+                  forcing, accel):
+    """a_i = (f^p + f^v + f^g + f^s + f^user)/ρ_i (4.16) from the pair sums."""
+    pax, pay, paz, vx, vy, vz, nx, ny, nz, lap = sums
+    rho = density[i]
+    ex, ey, ez = external_acceleration(i, position, forcing)
+    sx, sy, sz = surface_tension_acceleration(surface_tension, threshold, nx, ny, nz, lap, rho)
+    accel[i, 0] = pax + viscosity * vx / rho + ex + sx
+    accel[i, 1] = pay + viscosity * vy / rho + ey + sy
+    accel[i, 2] = paz + viscosity * vz / rho + ez + sz
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)

@@ -83,11 +83,13 @@ def max_speed(velocity, n):
     return math.sqrt(v2max)
 
 
-def stable_time_step(h, stiffness, kinematic_viscosity, max_speed, max_accel, cfl_factor):
+def stable_time_step(h, stiffness, kinematic_viscosity, max_speed, max_accel, cfl_factor, cfl_length=None):
     """Largest Δt (s) allowed by the explicit limits of model.md:
-    CFL λ h/(c + |v|max) with c = √k, viscous 0.125 h²/ν, force 0.25 √(h/|a|max)."""
-    signal_speed = math.sqrt(stiffness) + max_speed   # stiffness 0: no equation of state (PCISPH)
-    limit = cfl_factor * h / signal_speed if signal_speed > 0.0 else math.inf
+    CFL λ ℓ/(c + |v|max) with c = √k and ℓ = ``cfl_length`` (default h), viscous
+    0.125 h²/ν, force 0.25 √(h/|a|max)."""
+    signal_speed = math.sqrt(stiffness) + max_speed   # stiffness 0: no equation of state (PCISPH, DFSPH)
+    length = h if cfl_length is None else cfl_length
+    limit = cfl_factor * length / signal_speed if signal_speed > 0.0 else math.inf
     if kinematic_viscosity > 0.0:
         limit = min(limit, 0.125 * h * h / kinematic_viscosity)
     if max_accel > 0.0:

@@ -3,23 +3,33 @@ from __future__ import annotations
 
 import numpy as np
 
+from .cubic_spline import cubic, cubic_constant
 from .kernels import kernel_constants
 from .parameters import FluidParameters
 
 
-def lattice_spacing(fluid: FluidParameters, dim: int) -> float:
-    """Spacing of a square/cubic lattice whose kernel-sum density (4.17) equals ρ₀, m.
+def lattice_spacing(fluid: FluidParameters, dim: int, kernel: str = "mueller2003") -> float:
+    """Spacing of a square/cubic lattice whose kernel-sum density equals ρ₀, m (Poly6 for
+    ``mueller2003``, model.md 4.17; the M4 spline for ``cubic_spline``).
 
     The rest spacing (m/ρ₀)^(1/dim) gives a lattice density a few per cent off
     ρ₀ (3D defaults: 961 kg/m³); starting from this spacing instead keeps the
     initial block at rest rather than contracting."""
     h = fluid.support_radius
-    c = kernel_constants(dim, h).poly6
     d2 = (lattice_offsets(dim, int(h / fluid.rest_spacing(dim)) + 3) ** 2).sum(1)
+    if kernel == "cubic_spline":
+        sigma = cubic_constant(dim, h)
+        distance = np.sqrt(d2)
 
-    def density(s):
-        q = np.clip(h * h - d2 * s * s, 0.0, None)
-        return fluid.particle_mass * c * (q ** 3).sum()
+        def density(s):
+            near = distance[distance * s < h] * s
+            return fluid.particle_mass * sum(cubic(r, h, sigma) for r in near)
+    else:
+        c = kernel_constants(dim, h).poly6
+
+        def density(s):
+            q = np.clip(h * h - d2 * s * s, 0.0, None)
+            return fluid.particle_mass * c * (q ** 3).sum()
 
     lo, hi = 0.5 * fluid.rest_spacing(dim), 2.0 * fluid.rest_spacing(dim)
     for _ in range(60):  # density falls with spacing: bisect
@@ -38,10 +48,12 @@ def lattice_offsets(dim, reach):
     return out
 
 
-def lattice_points(lo, hi, spacing, dim):
-    """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m),
-    centred in it: as many as fit, so the fluid starts at rest density, never compressed
-    (stretching the lattice to fill the box would start it up to 1/count compressed)."""
+def lattice_points(lo, hi, spacing, dim, anchored=False):
+    """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m):
+    as many as fit, so the fluid starts at rest density, never compressed (stretching the
+    lattice to fill the box would start it up to 1/count compressed). Centred in the box, or
+    ``anchored`` half a spacing from its low faces (where walls in the sums expect the first
+    layer; the space left over is then on the high faces only)."""
     axes = []
     for k in range(3):
         if dim == 2 and k == 1:
@@ -49,7 +61,7 @@ def lattice_points(lo, hi, spacing, dim):
             continue
         extent = hi[k] - lo[k]
         count = max(1, int(extent / spacing + 1e-9))
-        margin = 0.5 * (extent - count * spacing)
+        margin = 0.0 if anchored else 0.5 * (extent - count * spacing)
         axes.append(lo[k] + margin + (np.arange(count) + 0.5) * spacing)
     grid = np.meshgrid(*axes, indexing="ij")
     return np.stack([g.ravel() for g in grid], 1)

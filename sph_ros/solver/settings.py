@@ -32,8 +32,26 @@ class PcisphSettings:
     max_iterations: int = 50
 
 
-PRESSURE_SOLVERS = ("wcsph", "pcisph")
+@dataclass(frozen=True)
+class DfsphSettings:
+    """Divergence-free SPH (Bender & Koschier 2015, 2017): the constant-density solve stops
+    once the mean predicted compression mean(max(ρ* − ρ₀, 0))/ρ₀ is below
+    ``density_error_target``, the divergence-free solve once mean(max(Dρ/Dt, 0)) Δt/ρ₀ is
+    below ``divergence_error_target`` (the 2017 paper's 0.1 %), each after at least
+    ``min_iterations`` and at most ``max_iterations``."""
+
+    density_error_target: float = 0.0005
+    divergence_error_target: float = 0.001
+    min_iterations: int = 2
+    max_iterations: int = 100
+
+
+PRESSURE_SOLVERS = ("wcsph", "pcisph", "dfsph")
 DENSITY_METHODS = ("summation", "continuity")
+KERNELS = ("mueller2003", "cubic_spline")   # model.md's Poly6/Spiky/Viscosity, or the M4 spline
+WALLS = ("clamp", "volume")  # clamp: positions only (model.md); volume: the planes also enter the sums
+# what each kernel runs (the others are refused with this reason)
+SOLVERS_OF_KERNEL = {"mueller2003": ("wcsph", "pcisph"), "cubic_spline": ("dfsph",)}
 
 
 @dataclass(frozen=True)
@@ -70,6 +88,9 @@ class Scene:
     # model.md keeps p = k(ρ − ρ₀) < 0 (cohesion); false clamps p ≥ 0, so a free surface,
     # whose kernel sum falls short of ρ₀, does not start under tension
     negative_pressure: bool = True
+    kernel: str = "mueller2003"
+    walls: str = "clamp"
+    dfsph: DfsphSettings = field(default_factory=DfsphSettings)
 
     def scaled(self, factor: float) -> "Scene":
         """The same scene with tank and blocks scaled by ``factor`` (more particles, same fluid)."""

@@ -16,13 +16,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import forces, integration, neighbours, pcisph, wcsph
+from . import dfsph, forces, integration, neighbours, pcisph, walls, wcsph
+from .cubic_spline import cubic_constant
 from .kernels import kernel_constants
 from .lattice import lattice_points, lattice_spacing
 from .parameters import FluidParameters
-from .settings import PRESSURE_SOLVERS
+from .settings import PRESSURE_SOLVERS, SOLVERS_OF_KERNEL
 
-PRESSURE_STEPS = {"wcsph": wcsph.step, "pcisph": pcisph.step}  # one module per pressure solver
+# one module per pressure solver
+PRESSURE_STEPS = {"wcsph": wcsph.step, "pcisph": pcisph.step, "dfsph": dfsph.step}
+INCOMPRESSIBLE = ("pcisph", "dfsph")  # pressure solved for: no equation of state, no sound speed
 
 MAX_RETRIES = 6
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex) and rad/s² (swirl): as for gravity
@@ -99,6 +102,9 @@ class Solver:
         self.grid = neighbours.Grid.over_tank(scene.tank_size, scene.fluid.support_radius)
         self._centre = np.array(scene.tank_size, float) / 2.0
         self._half_extent = self._centre.copy()
+        self._tank = np.array(scene.tank_size, float)
+        h = scene.fluid.support_radius
+        self.kernel_sigma = cubic_constant(self.dim, h)  # σ of the cubic spline (1/m^dim), when used
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -110,11 +116,15 @@ class Solver:
         self.fluid = self.checked_parameters(at_rest=True, **changes)
         self.pressure_solver = self.scene.pressure_solver
         self.forcing = Forcing()
-        self.spacing = lattice_spacing(self.fluid, self.dim)
+        self.spacing = lattice_spacing(self.fluid, self.dim, self.scene.kernel)
+        fl = self.fluid
+        self._wall_table = (walls.wall_table(self.dim, fl.support_radius, self.spacing, fl.particle_mass,
+                                             fl.rest_density) if self.scene.walls == "volume" else np.zeros((5, 2)))
+        self._wall_inv_step = (self._wall_table.shape[1] - 1) / fl.support_radius
         # δ·Δt² of PCISPH: fixed by ρ₀, m and h, which never change while running
         self._pcisph_delta = pcisph.delta_coefficient(self.fluid, self.dim, self.spacing)
-        points = np.concatenate([lattice_points(b.min, b.max, self.spacing, self.dim)
-                                 for b in self.scene.blocks])
+        points = np.concatenate([lattice_points(b.min, b.max, self.spacing, self.dim,
+                                                anchored=self.scene.walls == "volume") for b in self.scene.blocks])
         if len(points) > self.scene.max_particles:
             raise ParticleCapacityError(
                 f"scene {self.scene.name} needs {len(points)} particles, above max_particles "
@@ -131,8 +141,10 @@ class Solver:
         self.steps = 0
         self.retries = 0          # steps redone with a smaller Δt after a non-finite state
         self.dt_floor_hits = 0    # adaptive steps that wanted less than dt_min
-        self.last_iterations = 0  # PCISPH corrections in the last step
-        self.last_compression = 0.0  # PCISPH: largest predicted ρ*/ρ₀ − 1 after the last step
+        self.last_iterations = 0  # PCISPH corrections or DFSPH density-solve iterations in the last step
+        self.last_compression = 0.0  # PCISPH: largest predicted ρ*/ρ₀ − 1; DFSPH: mean predicted compression
+        self.last_divergence_iterations = 0   # DFSPH: divergence-solve iterations in the last step
+        self.last_divergence_error = 0.0      # DFSPH: mean max(Dρ/Dt, 0) Δt/ρ₀ after them
         self.pass_seconds = dict.fromkeys(("integrate", "sort", "density", "forces", "pressure_solve"), 0.0)
         self.evaluate(0.0)
 
@@ -156,7 +168,8 @@ class Solver:
                      "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
                      "_drift_velocity"):
             setattr(self, name, grown(old.get(name), (cap, 3)))
-        for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure",
+        for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
+                     "_kappa_density", "_kappa_divergence",
                      "_predicted_density", "_compression", "_scratch1", "_backup_density"):
             setattr(self, name, grown(old.get(name), cap))
         for name in ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order"):
@@ -172,6 +185,7 @@ class Solver:
         self._velocity[s] = velocity
         self._accel[s] = self.fluid.gravity
         self._density[s] = self.fluid.rest_density  # the continuity equation starts at rest density
+        self._kappa_density[s] = self._kappa_divergence[s] = 0.0  # DFSPH's warm start: nothing yet
         self._ids[s] = np.arange(self._next_id, self._next_id + k)
         self._next_id += k
         self.n += k
@@ -279,6 +293,10 @@ class Solver:
         """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps."""
         if name not in PRESSURE_SOLVERS:
             raise ValueError(f"pressure solver must be one of {PRESSURE_SOLVERS}, got {name!r}")
+        runs = SOLVERS_OF_KERNEL[self.scene.kernel]
+        if name not in runs:
+            raise ValueError(f"scene {self.scene.name} uses kernel {self.scene.kernel}, which runs "
+                             f"{', '.join(runs)}, not {name}")
         self.pressure_solver = name
         self.evaluate(0.0)
 
@@ -419,6 +437,8 @@ class Solver:
                 ("_ids", "_scratch_ids"), ("_density", "_scratch1")]
         if self.continuity_density:
             rows.append(("_drift_velocity", "_scratch3"))
+        if self.pressure_solver == "dfsph":  # the warm starts follow their particles
+            rows += [("_kappa_density", "_scratch1"), ("_kappa_divergence", "_scratch1")]
         for name, scratch in rows:
             source, target = getattr(self, name), getattr(self, scratch)
             neighbours.permute_rows(source, self._order, n, target)
@@ -426,11 +446,15 @@ class Solver:
             setattr(self, scratch, source)
         t1 = time.perf_counter()
         fl, kc = self.fluid, kernel_constants(self.dim, self.fluid.support_radius)
+        cubic_spline = self.scene.kernel == "cubic_spline"
+        if cubic_spline:  # the list pass only; DFSPH sums density and α below
+            continuity_dt = 0.0
+        elif not self.continuity_density:
+            continuity_dt = -1.0
         while True:
             forces.density_pressure(self._position, n, self._cell_start, *grid.args(),
                                     fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
-                                    fl.rest_density, fl.stiffness, self.pressure_floor,
-                                    continuity_dt if self.continuity_density else -1.0,
+                                    fl.rest_density, fl.stiffness, self.pressure_floor, continuity_dt,
                                     self._drift_velocity,
                                     self._density, self._pressure, self._pressure_term,
                                     self._volume, self._neighbour_list, self._stride,
@@ -440,8 +464,17 @@ class Solver:
                 break
             self._stride = int(most * 1.25) + 2  # grow the lists and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
+        if cubic_spline:
+            dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
+                                     fl.support_radius, fl.particle_mass, self.kernel_sigma, fl.rest_density,
+                                     *self.wall_args(), self._density, self._alpha)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
+
+    def wall_args(self):
+        """(walls in the sums, tank size, dim, wall table, 1/table step): what the pair loops
+        need of the walls (``walls`` module)."""
+        return (self.scene.walls == "volume", self._tank, self.dim, self._wall_table, self._wall_inv_step)
 
     def force_pass(self, dt_half, out, pressure_term, viscosity=None, surface_tension=None,
                    forcing=True):
@@ -450,6 +483,10 @@ class Solver:
         whether those terms run (default: the scene's ``uses_*``), ``forcing`` whether gravity
         and the user's forces act."""
         t0 = time.perf_counter()
+        if self.pressure_solver == "dfsph":  # the cubic spline's non-pressure accelerations
+            dfsph.nonpressure_pass(self, out)
+            self.pass_seconds["forces"] += time.perf_counter() - t0
+            return
         n, fl = self.n, self.fluid
         kc = kernel_constants(self.dim, fl.support_radius)
         use_viscosity = self.uses_viscosity if viscosity is None else viscosity
@@ -470,13 +507,15 @@ class Solver:
 
         With PCISPH there is no equation of state (no sound speed in the CFL limit) and the
         force limit uses the non-pressure accelerations: the pressure is solved for."""
-        pcisph_mode = self.pressure_solver == "pcisph"
-        accel = self._accel_np if pcisph_mode else self._accel
+        incompressible = self.pressure_solver in INCOMPRESSIBLE
+        accel = self._accel_np if self.pressure_solver == "pcisph" else self._accel  # DFSPH keeps a_np there
         vmax, amax, _ = integration.motion_extremes(self._velocity, accel, self.n)
         nu = self.fluid.viscosity / self.fluid.rest_density if self.uses_viscosity else 0.0
-        stiffness = 0.0 if pcisph_mode else self.fluid.stiffness
-        return integration.stable_time_step(self.fluid.support_radius, stiffness, nu,
-                                            vmax, amax, self.scene.time_step.cfl_factor)
+        stiffness = 0.0 if incompressible else self.fluid.stiffness
+        # DFSPH's CFL is on the particle spacing (Bender & Koschier: λ d/|v|max, d the diameter)
+        length = self.spacing if self.pressure_solver == "dfsph" else self.fluid.support_radius
+        return integration.stable_time_step(self.fluid.support_radius, stiffness, nu, vmax, amax,
+                                            self.scene.time_step.cfl_factor, cfl_length=length)
 
     def _next_dt(self):
         ts = self.scene.time_step

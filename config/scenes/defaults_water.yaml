@@ -1,0 +1,20 @@
+# Defaults of the water scenes (not runnable by itself): DFSPH (Bender & Koschier 2015) on
+# the cubic spline, with the tank's walls in the SPH sums. The particle mass is model.md's
+# (0.02 kg, spacing (m/ρ₀)^⅓ = 0.0272 m), so a water scene has as many particles as its
+# thesis twin; the support is two spacings, the usual choice for the cubic spline.
+extends: defaults
+description: water defaults (DFSPH, cubic spline, walls in the sums)
+kernel: cubic_spline
+pressure_solver: dfsph
+walls: volume
+fluid:
+  support_radius: 0.0543    # h, m: 2 × 0.02716 (≈ 33 neighbours in 3D)
+  viscosity: 0.01           # μ, Pa·s: 10 × water's, the damping this resolution needs to settle
+time_step:
+  dt: 0.005                 # s: the largest step; DFSPH's Δt is λ d/|v|max below it
+  cfl_factor: 0.4
+dfsph:
+  density_error_target: 0.0005   # mean predicted compression, 0.05 %
+  divergence_error_target: 0.001 # mean Dρ/Dt Δt/ρ₀, 0.1 % (Bender & Koschier 2017)
+  min_iterations: 2
+  max_iterations: 100

@@ -1,0 +1,257 @@
+"""Divergence-free SPH (Bender & Koschier 2015, "Divergence-free smoothed particle
+hydrodynamics", SCA; extended in IEEE TVCG 2017) on the cubic spline, with the tank's walls
+in the sums (``walls``).
+
+One step (the 2015 paper's algorithm 1):
+  1. non-pressure accelerations a (viscosity, surface tension, gravity, the user's forcing),
+     kept from the end of the last step;
+  2. v* = v + Δt a;
+  3. constant-density solve on v*: predicted ρ*_i = ρ_i + Δt Σ_j m (v*_i − v*_j)·∇W_ij,
+     κ_i = max(ρ*_i − ρ₀, 0) α_i / Δt², v*_i −= Δt Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij,
+     until mean(max(ρ* − ρ₀, 0))/ρ₀ < η (warm-started with the last step's Σκ);
+  4. x += Δt v* (the walls' clamp stays as a last guard);
+  5. neighbours, ρ_i = Σ_j m W_ij and α_i = ρ_i / (|Σ_j m ∇W_ij|² + Σ_j |m ∇W_ij|²);
+  6. divergence-free solve on v*: the same with κᵛ_i = max(Dρ_i/Dt, 0) α_i / Δt,
+     Dρ_i/Dt = Σ_j m (v*_i − v*_j)·∇W_ij, until mean(max(Dρ/Dt, 0)) Δt/ρ₀ < ηᵛ;
+  7. v = v*, and the non-pressure accelerations at the new state for the next step.
+A wall enters every sum as rest-density fluid behind the plane (``walls``): ρ₀ F(d) in ρ,
+ρ₀ ∇F in Σ m ∇W (and so in α), v_i·ρ₀ ∇F in Dρ/Dt, −Δt (κ_i/ρ_i) ρ₀ ∇F in the velocity
+update (the wall takes no κ of its own), and its friction in the viscosity. Δt comes from
+the velocity CFL only (no sound speed).
+
+Where this differs from the papers: the density solve's predicted density is clamped at ρ₀
+from below (no tension at the free surface, as in SPlisHSPlasH); viscosity is the
+Monaghan (1992) / Morris form 2(d + 2) ν Σ (m_j/ρ_j) (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij
+with ν = μ/ρ₀, and surface tension is Müller et al.'s colour field on the cubic spline,
+so μ (Pa·s) and σ (N/m) mean what they mean for the thesis model. The output pressure is
+p_i = ρ_i (Σκ + Σκᵛ), the pressure whose gradient the two solves applied.
+
+``step`` works on a ``Solver``'s arrays (this module is part of the solver package).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from . import integration
+from .cubic_spline import cubic, cubic_gradient_factor, cubic_laplacian
+from .forces import FASTMATH, external_acceleration, surface_tension_acceleration
+from .walls import wall_density, wall_friction, wall_laplacian
+
+
+@njit(inline="always", cache=True)
+def _separation(position, i, j):
+    """x_i − x_j and its squared length."""
+    dx, dy, dz = position[i, 0] - position[j, 0], position[i, 1] - position[j, 1], position[i, 2] - position[j, 2]
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma,
+                       rest_density, walls, tank, dim, table, inv_step, density, alpha):
+    """ρ_i = Σ_j m W_ij (+ ρ₀ F) and α_i = ρ_i / (|Σ m ∇W|² + Σ |m ∇W|²) (0 for a lone particle)."""
+    for i in prange(n):
+        base = i * stride
+        rho = gx = gy = gz = squares = 0.0
+        for c in range(neighbour_count[i]):
+            j = neighbour_list[base + c]
+            dx, dy, dz, r2 = _separation(position, i, j)
+            r = math.sqrt(r2)
+            rho += mass * cubic(r, h, sigma)
+            g = mass * cubic_gradient_factor(r, h, sigma)
+            gx += g * dx
+            gy += g * dy
+            gz += g * dz
+            squares += g * g * r * r
+        if walls:
+            f, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+            rho += rest_density * f
+            gx += rest_density * wx
+            gy += rest_density * wy
+            gz += rest_density * wz
+        density[i] = rho
+        denominator = gx * gx + gy * gy + gz * gz + squares
+        alpha[i] = rho / denominator if denominator > 0.0 else 0.0
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count, h, mass, sigma,
+                 rest_density, walls, tank, dim, table, inv_step, rate):
+    """Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + ρ₀ v_i·∇F (the walls at rest), kg/m³/s."""
+    for i in prange(n):
+        base = i * stride
+        total = 0.0
+        for c in range(neighbour_count[i]):
+            j = neighbour_list[base + c]
+            dx, dy, dz, r2 = _separation(position, i, j)
+            g = cubic_gradient_factor(math.sqrt(r2), h, sigma)
+            total += g * ((velocity[i, 0] - velocity[j, 0]) * dx + (velocity[i, 1] - velocity[j, 1]) * dy
+                          + (velocity[i, 2] - velocity[j, 2]) * dz)
+        total *= mass
+        if walls:
+            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+            total += rest_density * (velocity[i, 0] * wx + velocity[i, 1] * wy + velocity[i, 2] * wz)
+        rate[i] = total
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride, neighbour_count, h, mass,
+                  sigma, rest_density, walls, tank, dim, table, inv_step, dt):
+    """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads κ, writes v_i)."""
+    for i in prange(n):
+        base = i * stride
+        ki = kappa[i] / density[i]
+        ax = ay = az = 0.0
+        for c in range(neighbour_count[i]):
+            j = neighbour_list[base + c]
+            dx, dy, dz, r2 = _separation(position, i, j)
+            g = mass * (ki + kappa[j] / density[j]) * cubic_gradient_factor(math.sqrt(r2), h, sigma)
+            ax += g * dx
+            ay += g * dy
+            az += g * dz
+        if walls:
+            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+            ax += ki * rest_density * wx
+            ay += ki * rest_density * wy
+            az += ki * rest_density * wz
+        velocity[i, 0] -= dt * ax
+        velocity[i, 1] -= dt * ay
+        velocity[i, 2] -= dt * az
+
+
+# the divergence solve leaves out particles with fewer neighbours than this (3D, 2D): at the
+# free surface the kernel sum is short, α is large and κᵛ would throw them (SPlisHSPlasH's
+# DFSPH uses the same thresholds)
+SURFACE_NEIGHBOURS = {3: 20, 2: 7}
+
+
+@njit(cache=True, nogil=True)
+def stiffness(density, rate, alpha, n, dt, rest_density, divergence, neighbour_count, surface, kappa):
+    """κ of one iteration into ``kappa`` (m²/s²); returns the mean error it corrects: density
+    solve mean(max(ρ + Δt Dρ/Dt − ρ₀, 0))/ρ₀, divergence solve mean(max(Dρ/Dt, 0)) Δt/ρ₀
+    over particles with at least ``surface`` neighbours (the others take no κᵛ)."""
+    total = 0.0
+    for i in range(n):
+        if divergence:
+            error = max(rate[i], 0.0) * dt if neighbour_count[i] - 1 >= surface else 0.0
+        else:
+            error = max(density[i] + dt * rate[i] - rest_density, 0.0)
+        kappa[i] = error * alpha[i] / (dt * dt)
+        total += error
+    return total / (n * rest_density) if n else 0.0
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def nonpressure_accelerations(position, velocity, density, n, neighbour_list, stride, neighbour_count, h, mass,
+                              sigma, kinematic_viscosity, surface_tension, threshold, use_viscosity,
+                              use_surface_tension, walls, tank, dim, table, inv_step, forcing, accel):
+    """Viscosity (Monaghan/Morris), colour-field surface tension, gravity and forcing, m/s²."""
+    eps = 0.01 * h * h
+    for i in prange(n):
+        base = i * stride
+        vx = vy = vz = cx = cy = cz = lap = 0.0
+        for c in range(neighbour_count[i]):
+            j = neighbour_list[base + c]
+            dx, dy, dz, r2 = _separation(position, i, j)
+            r = math.sqrt(r2)
+            volume = mass / density[j]
+            g = volume * cubic_gradient_factor(r, h, sigma)
+            if use_viscosity:
+                vij = ((velocity[i, 0] - velocity[j, 0]) * dx + (velocity[i, 1] - velocity[j, 1]) * dy
+                       + (velocity[i, 2] - velocity[j, 2]) * dz)
+                w = g * vij / (r2 + eps)
+                vx += w * dx
+                vy += w * dy
+                vz += w * dz
+            if use_surface_tension:
+                cx += g * dx
+                cy += g * dy
+                cz += g * dz
+                lap += volume * cubic_laplacian(r, h, sigma, dim)
+        ax, ay, az = external_acceleration(i, position, forcing)
+        if use_viscosity:
+            if walls:  # the wall at rest: v_ib = v_i
+                fx, fy, fz = wall_friction(position, velocity, i, tank, dim, table, inv_step)
+                vx += fx
+                vy += fy
+                vz += fz
+            k = 2.0 * (dim + 2.0) * kinematic_viscosity
+            ax += k * vx
+            ay += k * vy
+            az += k * vz
+        if use_surface_tension:
+            if walls:  # the walls are water for the colour field: no surface along them
+                _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+                cx += wx
+                cy += wy
+                cz += wz
+                lap += wall_laplacian(position, i, tank, dim, table, inv_step)
+            sx, sy, sz = surface_tension_acceleration(surface_tension, threshold, cx, cy, cz, lap, density[i])
+            ax += sx
+            ay += sy
+            az += sz
+        accel[i, 0], accel[i, 1], accel[i, 2] = ax, ay, az
+
+
+WARM_START = 0.5  # share of the last step's Σκ a solve starts from (as SPlisHSPlasH's DFSPH)
+
+
+def _solve(s, dt, kappa_sum, divergence):
+    """One of the two solves on s._velocity (v*); returns (iterations, final mean error).
+    Warm start: half of the last step's Σκ is applied first and the sum grows from it; the
+    iterations only add pressure (κ ≥ 0), so the half keeps a pressure no longer needed
+    from lingering (with all of it, an expanding fluid kept being pushed apart)."""
+    n, fl, settings = s.n, s.fluid, s.scene.dfsph
+    target = settings.divergence_error_target if divergence else settings.density_error_target
+    kernel = (s._neighbour_list, s._stride, s._neighbour_count, fl.support_radius, fl.particle_mass,
+              s.kernel_sigma, fl.rest_density, *s.wall_args())
+    kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
+    kappa_sum[:n] *= WARM_START
+    pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *kernel, dt)
+    iteration = 0
+    while True:
+        density_rate(s._position, s._velocity, n, *kernel, s._scratch1)
+        error = stiffness(s._density, s._scratch1, s._alpha, n, dt, fl.rest_density, divergence,
+                          s._neighbour_count, SURFACE_NEIGHBOURS[s.dim], kappa)
+        if (iteration >= settings.min_iterations and error < target) or iteration >= settings.max_iterations:
+            return iteration, error
+        pressure_kick(s._position, s._velocity, kappa, s._density, n, *kernel, dt)
+        kappa_sum[:n] += kappa[:n]
+        iteration += 1
+
+
+def step(solver, dt):
+    """One DFSPH step (module docstring) on a ``Solver``'s arrays; returns the largest drift
+    speed, m/s. Lists, ρ and α at x_t and the non-pressure accelerations come from the last
+    step's end (or ``Solver.evaluate``)."""
+    s = solver
+    n = s.n
+    t0 = time.perf_counter()
+    integration.kick(s._velocity, s._accel, n, dt, s._velocity)            # v* = v + Δt a
+    s.last_iterations, s.last_compression = _solve(s, dt, s._kappa_density, divergence=False)
+    t1 = time.perf_counter()
+    drift_speed = integration.max_speed(s._velocity, n)
+    integration.drift_and_collide(s._position, s._velocity, n, dt, s._centre, s._half_extent,
+                                  s.fluid.restitution)
+    t2 = time.perf_counter()
+    s.sort_and_density()                                                      # lists, ρ, α at x + Δt v*
+    t3 = time.perf_counter()
+    s.last_divergence_iterations, s.last_divergence_error = _solve(s, dt, s._kappa_divergence, divergence=True)
+    np.multiply(s._density[:n], s._kappa_density[:n] + s._kappa_divergence[:n], out=s._pressure[:n])
+    t4 = time.perf_counter()
+    s.force_pass(0.0, s._accel, None)                                         # a at the new state
+    s.pass_seconds["pressure_solve"] += (t1 - t0) + (t4 - t3)
+    s.pass_seconds["integrate"] += t2 - t1
+    return drift_speed
+
+
+def nonpressure_pass(s, out):
+    """The non-pressure accelerations of all particles into ``out`` (``Solver.force_pass``)."""
+    fl = s.fluid
+    nonpressure_accelerations(s._position, s._velocity, s._density, s.n, s._neighbour_list, s._stride,
+                              s._neighbour_count, fl.support_radius, fl.particle_mass, s.kernel_sigma,
+                              fl.viscosity / fl.rest_density, fl.surface_tension, fl.surface_threshold,
+                              s.uses_viscosity, s.uses_surface_tension, *s.wall_args(), s.forcing_vector(), out)

@@ -1,0 +1,119 @@
+"""DFSPH on the cubic spline with the walls in the sums (Bender & Koschier 2015): its walls,
+its pressure solves and the water at rest, against exact statics (no ROS needed)."""
+import numba
+import numpy as np
+import pytest
+
+from sph_ros import metrics
+from sph_ros.scene import SceneError, load_scene, load_solver
+from sph_ros.solver import dfsph, walls
+from sph_ros.solver.cubic_spline import cubic, cubic_constant
+from sph_ros.solver.lattice import lattice_offsets
+
+from conftest import inside_tank, state_by_id
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_rest_lattice_sums_to_its_density_at_a_wall(dim):
+    """The wall is the rest lattice continued behind the plane: a particle of the lattice half
+    a spacing from a wall sums to the same density as one inside (no sheet, no jitter source)."""
+    s = load_solver("hydrostatic_3d_water" if dim == 3 else "dam_break_2d_water")
+    h, spacing, m, rho0 = s.fluid.support_radius, s.spacing, s.fluid.particle_mass, s.fluid.rest_density
+    sigma = cubic_constant(dim, h)
+    offsets = lattice_offsets(dim, 3) * spacing
+    inside = m * sum(cubic(np.linalg.norm(o), h, sigma) for o in offsets)
+    fluid_side = m * sum(cubic(np.linalg.norm(o), h, sigma) for o in offsets if o[0] >= 0)  # at x = s/2
+    table = walls.wall_table(dim, h, spacing, m, rho0)
+    k = (table.shape[1] - 1) / h * 0.5 * spacing
+    wall = rho0 * np.interp(k, np.arange(table.shape[1]), table[walls.FRACTION])
+    assert inside == pytest.approx(rho0, rel=1e-9)          # the lattice spacing is chosen so
+    assert fluid_side + wall == pytest.approx(rho0, rel=1e-4)
+    assert table[walls.FRACTION, -1] == 0.0 and (np.diff(table[walls.FRACTION]) <= 1e-12).all()
+    # the gradient row is −dF/dd of the fraction row
+    d = np.linspace(0, h, table.shape[1])
+    np.testing.assert_allclose(-np.gradient(table[walls.FRACTION], d)[5:-5], table[walls.AREA][5:-5],
+                               rtol=2e-2, atol=1e-3 * table[walls.AREA].max())
+
+
+def test_pressure_kick_is_pairwise_antisymmetric():
+    """v_i −= Δt Σ m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij: no net momentum away from walls."""
+    s = load_solver("dam_break_2d_water", {"tank": {"size": [3.0, 3.0]},
+                                           "fluid_blocks": [{"min": [1.2, 1.2], "max": [1.8, 1.8]}]})
+    rng = np.random.default_rng(1)
+    kappa = rng.uniform(0, 5, s.capacity)
+    before = s.velocities.copy()
+    fl = s.fluid
+    dfsph.pressure_kick(s._position, s._velocity, kappa, s._density, s.n, s._neighbour_list, s.neighbour_slots,
+                        s._neighbour_count, fl.support_radius, fl.particle_mass, s.kernel_sigma, fl.rest_density,
+                        *s.wall_args(), 0.005)
+    change = s.velocities - before
+    assert np.abs(change).max() > 1e-3
+    assert np.abs(change.sum(0)).max() < 1e-10 * np.abs(change).sum()
+
+
+def test_parallel_equals_serial():
+    threads = numba.get_num_threads()
+    out = []
+    for t in (1, threads):
+        numba.set_num_threads(t)
+        s = load_solver("dam_break_2d_water")
+        s.advance(0.1)
+        out.append(state_by_id(s))
+    numba.set_num_threads(threads)
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+
+
+@pytest.fixture(scope="module")
+def water_at_rest():
+    s = load_solver("hydrostatic_3d_water")
+    s.advance(3.0)
+    return s
+
+
+def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
+    """Measured after 3 s (2026-12-14): max compression 0.25 %, mean |ρ/ρ₀ − 1| 0.09 %, mean
+    profile error 0.009 (0.01–0.06 while the layer still sways), bottom pressure 1 % below
+    ρ₀ g d. Not yet met (issue "Water that stays water"): the layer stands 3 % short of its
+    rest depth and still sways at 3 s (0.13 J, 0.18 m/s)."""
+    s = water_at_rest
+    e = s.densities / s.fluid.rest_density - 1.0
+    assert e.max() < 0.01 and np.abs(e).mean() < 0.002
+    assert s.last_compression < s.scene.dfsph.density_error_target
+    depth = s.n * s.fluid.particle_mass / (s.fluid.rest_density * s.scene.tank_size[0] * s.scene.tank_size[1])
+    g = -s.fluid.gravity[2]
+    _, mean, bottom = metrics.hydrostatic_profile(s.positions, s.pressures, s.scene.tank_size,
+                                                  s.fluid.particle_mass, g, s.spacing)
+    assert mean < 0.08 and bottom == pytest.approx(s.fluid.rest_density * g * depth, rel=0.05)
+    assert np.isfinite(s.positions).all() and inside_tank(s) and s.retries == 0
+
+
+def test_dam_break_as_water_stays_incompressible():
+    s = load_solver("dam_break_2d_water")
+    worst = 0.0
+    while s.time < 0.6 - 1e-9:
+        s.advance(0.02)
+        worst = max(worst, float((s.densities / s.fluid.rest_density - 1.0).max()))
+        assert np.isfinite(s.positions).all() and inside_tank(s)
+    assert worst < 0.02  # measured: 0.9 % (WCSPH k = 3 in the thesis twin: ~100 %)
+    assert s.last_iterations <= s.scene.dfsph.max_iterations
+
+
+@pytest.mark.parametrize("overrides, words", [
+    ({"pressure_solver": "wcsph"}, "does not run on kernel"),
+    ({"kernel": "mueller2003"}, "does not run on kernel"),
+    ({"kernel": "spline"}, "kernel must be one of"),
+    ({"pressure_solver": "pcisph", "kernel": "mueller2003"}, "walls: volume is tabulated"),
+    ({"density": "continuity", "negative_pressure": False}, "continuity is WCSPH"),
+    ({"walls": "soft"}, "walls must be one of")])
+def test_invalid_combinations_are_scene_errors(overrides, words):
+    with pytest.raises(SceneError, match=words):
+        load_scene("dam_break_2d_water", overrides)
+
+
+def test_live_switch_to_a_solver_the_kernel_cannot_run_is_refused():
+    s = load_solver("dam_break_2d_water")
+    with pytest.raises(ValueError, match="cubic_spline, which runs dfsph"):
+        s.set_pressure_solver("wcsph")
+    with pytest.raises(ValueError, match="mueller2003, which runs wcsph, pcisph"):
+        load_solver("dam_break_2d").set_pressure_solver("dfsph")
