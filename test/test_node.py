@@ -272,11 +272,11 @@ def test_each_state_is_published_once(tank):
 
 def test_stiff_and_viscous_stays_stable(tank):
     proc, probe = tank
-    refused = probe.set("stiffness", 3000.0)  # far above 10× the current k: the splash is refused
-    assert not refused.successful and "10×" in refused.reason
-    for k in (30.0, 300.0, 3000.0):
-        assert probe.set("stiffness", k).successful
-    assert probe.set("viscosity", 100.0).successful
+    assert probe.set("stiffness", 3000.0).successful and probe.set("viscosity", 100.0).successful
+    # the solver ramps k up (the splash of a sudden rise is kept out); /diagnostics shows k in force
+    first = float(diagnostic_values(probe)["stiffness"])
+    later = float(diagnostic_values(probe)["stiffness"])
+    assert 3.0 <= first < later < 3000.0
     for _ in range(20):
         p, _ = probe.next_cloud()
         assert np.isfinite(p).all() and (p[:, :3] <= TANK + 1e-6).all()

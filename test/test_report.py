@@ -27,8 +27,10 @@ TOLERANCE = {("hydrostatic_3d", "WCSPH k=200 adaptive"): 0.10,
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    done = subprocess.run([executable("report"), "--quick", "--out", str(out)], capture_output=True,
-                          text=True, timeout=1200)
+    # a budget of 90 s per run (the quick default is 40) so that a loaded machine (a CI run
+    # beside other work took 4× as long) fails on accuracy, not on wall time
+    done = subprocess.run([executable("report"), "--quick", "--budget", "90", "--out", str(out)],
+                          capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     return out, json.loads((out / "report.json").read_text())
 

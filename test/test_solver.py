@@ -239,9 +239,8 @@ def test_stiffer_fluid_adapts_time_step():
     s = load_solver("dam_break_3d")
     s.advance(0.05)
     dt_soft = s.last_dt
-    for k in (30.0, 300.0, 3000.0):  # at most 10× per live change
-        s.set_parameters(stiffness=k)
-    s.set_parameters(viscosity=350.0)
+    s.reset(stiffness=3000.0, viscosity=350.0)  # at once (a live rise would be ramped)
+    s.advance(0.05)
     s.advance(0.02)
     cfl = 0.4 * s.fluid.support_radius / np.sqrt(3000.0)  # λ h / c with c = √k
     assert s.last_dt <= cfl and s.last_dt < dt_soft
@@ -436,16 +435,23 @@ def test_finite_density_blow_up_is_caught():
         s.step()
 
 
-def test_large_live_stiffness_jump_refused():
-    """Raising k on a compressed fluid releases the stored compression at once; more than
-    10× in one change is refused, a change in steps or a reset with the new k is not."""
+def test_a_live_stiffness_rise_is_ramped():
+    """Raising k on a compressed fluid at once releases the stored compression as a splash
+    (measured on the settled default layer, k = 3 → 30: kinetic energy 0.35 → 35 J); the ramp
+    lets it expand instead (measured: 2.2 J at most). Lowering k, and a reset, apply at once."""
     s = load_solver("dam_break_3d")
-    s.advance(0.2)
-    with pytest.raises(ValueError, match="10×"):
-        s.set_parameters(stiffness=1e6)
-    assert s.fluid.stiffness == 3.0
+    s.advance(3.0)
+    start = s.kinetic_energy()
     s.set_parameters(stiffness=30.0)
-    s.set_parameters(stiffness=300.0)
-    s.set_parameters(stiffness=1.0)  # lowering is always allowed
+    s.set_parameters(viscosity=3.0)  # another parameter leaves the ramp going
+    assert s.fluid.stiffness == 3.0 and s.stiffness_target == 30.0
+    peak = 0.0
+    while s.fluid.stiffness < 30.0:
+        s.advance(0.05)
+        peak = max(peak, s.kinetic_energy())
+        assert s.time < 6.0, "the ramp must reach its target (ln 10 ramp times)"
+    assert peak < 10 * max(start, 0.3)  # at once: 100× the energy at rest
+    s.set_parameters(stiffness=1.0)  # lowering applies at once
+    assert s.fluid.stiffness == 1.0 == s.stiffness_target
     s.reset(stiffness=1e6)  # a fresh state at rest stores nothing
     assert s.fluid.stiffness == 1e6 and s.time == 0.0

@@ -104,7 +104,7 @@ class TankNode(Node):
         scene = self._declare_parameters()
         self.scene = scene
         reason = self._refusal({name: self.get_parameter(name).value for name in self._checked_names()},
-                               scene.fluid, at_rest=True)
+                               scene.fluid)
         if reason:
             raise ValueError(f"parameter refused at start: {reason}")
         solver = ready_solver(scene, stop)
@@ -259,7 +259,7 @@ class TankNode(Node):
     def _fluid_values(self):
         return {name: self.get_parameter(name).value for name in LIVE_FLUID}
 
-    def _refusal(self, values, fluid, at_rest=False):
+    def _refusal(self, values, fluid):
         """Why the parameter ``values`` (name → value) cannot be taken with ``fluid`` in force,
         or None. Checks only: nothing is applied."""
         for name, value in values.items():
@@ -282,7 +282,7 @@ class TankNode(Node):
                 except ValueError as exc:
                     return str(exc)
         try:
-            check_fluid_change(self.scene, fluid, changes, at_rest)
+            check_fluid_change(self.scene, fluid, changes)
         except ValueError as exc:
             return str(exc)
         return None

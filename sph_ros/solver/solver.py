@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -29,7 +29,12 @@ INCOMPRESSIBLE = ("pcisph", "dfsph")  # pressure solved for: no equation of stat
 
 MAX_RETRIES = 6
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex) and rad/s² (swirl): as for gravity
-STIFFNESS_JUMP = 10.0     # a live change may raise k by at most this factor
+# a live rise of k is applied as a ramp, k growing by e every STIFFNESS_RAMP_S simulated
+# seconds: raising k at once releases the compression stored at the old k as a splash. The
+# settled default layer (k = 3, 0.35 J) set to k = 30 peaked at 35 J at once, 7.3 J with a
+# 0.3 s ramp and 2.2 J with this one (slower than its acoustic relaxation, 4H/c ≈ 0.35 s,
+# the water expands as k grows); 3 → 10⁶ at once had made 10⁷ J
+STIFFNESS_RAMP_S = 1.0
 # a step is not kept if a particle moved farther than this many support radii (the explicit
 # limits allow ~0.4), or a density reached this many ρ₀ (3D: m W_poly6(0) ≈ ρ₀, so a kernel
 # sum of ~50 particles on one point; model.md's soft k = 3 water thrown at the lid at
@@ -61,12 +66,11 @@ class Forcing:
     vortex_strength: float = 0.0               # m/s², peak tangential acceleration
 
 
-def check_fluid_change(scene, fluid, changes, at_rest=False) -> FluidParameters:
+def check_fluid_change(scene, fluid, changes) -> FluidParameters:
     """The fluid parameters that ``changes`` (live ones, by name) make of ``fluid`` on
-    ``scene``, validated against ``FLUID_PARAMETERS``, the scene's terms (a term it disables
-    cannot be switched on) and, unless the state is ``at_rest``, the stiffness-jump limit;
-    raises ValueError with the reason. Pure: the node checks a whole parameter set with it
-    before anything is applied."""
+    ``scene``, validated against ``FLUID_PARAMETERS`` and the scene's terms (a term it
+    disables cannot be switched on); raises ValueError with the reason. Pure: the node checks
+    a whole parameter set with it before anything is applied."""
     new = fluid.updated(**changes)
     for term, enabled in (("surface_tension", scene.surface_tension_enabled),
                           ("viscosity", scene.viscosity_enabled)):
@@ -74,12 +78,6 @@ def check_fluid_change(scene, fluid, changes, at_rest=False) -> FluidParameters:
         if value is not None and value > 0.0 and value != getattr(fluid, term) and not enabled:
             raise ValueError(f"scene {scene.name} disables {term.replace('_', ' ')} "
                              f"(terms.{term}: false), so {term} cannot be set")
-    k0 = fluid.stiffness
-    if not at_rest and new.stiffness > STIFFNESS_JUMP * k0:
-        raise ValueError(
-            f"stiffness k may rise by at most {STIFFNESS_JUMP:g}× in one live change (from {k0:g} "
-            f"to at most {STIFFNESS_JUMP * k0:g} m²/s²): the compression stored at k = {k0:g} "
-            f"would be released at once as a splash; raise it in steps, or reset with the new k")
     return new
 
 
@@ -111,9 +109,10 @@ class Solver:
     def reset(self, **changes):
         """Back to the scene's initial state and no forcing, with the scene's fluid parameters
         and ``changes`` to them (live ones, checked as ``set_parameters`` does; a state at
-        rest stores no compression, so any stiffness is fine here)."""
+        rest stores no compression, so a new stiffness applies at once)."""
         self.fluid = self.scene.fluid
-        self.fluid = self.checked_parameters(at_rest=True, **changes)
+        self.fluid = self.checked_parameters(**changes)
+        self.stiffness_target = self.fluid.stiffness  # k the ramp is heading for (m²/s²)
         self.pressure_solver = self.scene.pressure_solver
         self.forcing = Forcing()
         self.spacing = lattice_spacing(self.fluid, self.dim, self.scene.kernel)
@@ -278,16 +277,28 @@ class Solver:
         return float(e.max()), float(e.mean())
 
     # ------------------------------------------------------------ parameters
-    def checked_parameters(self, at_rest=False, **changes) -> FluidParameters:
+    def checked_parameters(self, **changes) -> FluidParameters:
         """The fluid parameters ``changes`` would give now; see ``check_fluid_change``."""
-        return check_fluid_change(self.scene, self.fluid, changes, at_rest)
+        return check_fluid_change(self.scene, self.fluid, changes)
 
     def set_parameters(self, **changes):
         """Change live fluid parameters between steps (viscosity, surface_tension,
         surface_threshold, stiffness, restitution, gravity); see ``checked_parameters``.
-        A refused change raises ValueError and changes nothing."""
-        self.fluid = self.checked_parameters(**changes)
+        A refused change raises ValueError and changes nothing. A higher stiffness is
+        ramped up (``STIFFNESS_RAMP_S``; ``fluid.stiffness`` is the k in force,
+        ``stiffness_target`` where it is going); a lower one applies at once."""
+        new = self.checked_parameters(**changes)
+        if "stiffness" in changes:
+            self.stiffness_target = new.stiffness
+            if new.stiffness > self.fluid.stiffness:
+                new = replace(new, stiffness=self.fluid.stiffness)
+        self.fluid = new
         self.evaluate(0.0)
+
+    def _ramp_stiffness(self, dt):
+        if self.stiffness_target > self.fluid.stiffness:
+            k = min(self.stiffness_target, self.fluid.stiffness * math.exp(dt / STIFFNESS_RAMP_S))
+            self.fluid = replace(self.fluid, stiffness=k)
 
     def set_pressure_solver(self, name):
         """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps."""
@@ -552,6 +563,7 @@ class Solver:
                 self.time += dt
                 self.steps += 1
                 self.last_dt = dt
+                self._ramp_stiffness(dt)
                 return dt
             for name in STATE:
                 np.copyto(getattr(self, f"_{name}")[:n], getattr(self, f"_backup_{name}")[:n])
