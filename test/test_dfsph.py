@@ -35,6 +35,16 @@ def test_a_rest_lattice_sums_to_its_density_at_a_wall(dim):
                                rtol=2e-2, atol=1e-3 * table[walls.AREA].max())
 
 
+def test_rest_lattice_is_at_rest_density_at_edges_and_corners_too():
+    """Planes alone count the region behind two walls twice (measured +1.9 % at an edge, +5.5 %
+    in a corner); with the edge and corner tables every particle below the surface layer of
+    a tank filled wall to wall sums to ρ₀."""
+    s = load_solver("hydrostatic_3d_water")
+    below = s.positions[:, 2] < s.positions[:, 2].max() - 0.5 * s.spacing
+    ratio = s.densities[below] / s.fluid.rest_density
+    assert below.sum() > 1000 and np.abs(ratio - 1.0).max() < 5e-4  # measured: 1.2e-4
+
+
 def test_pressure_kick_is_pairwise_antisymmetric():
     """v_i −= Δt Σ m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij: no net momentum away from walls."""
     s = load_solver("dam_break_2d_water", {"tank": {"size": [3.0, 3.0]},
@@ -74,7 +84,7 @@ def water_at_rest():
 def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
     """Measured after 3 s (2026-12-14): max compression 0.25 %, mean |ρ/ρ₀ − 1| 0.09 %, mean
     profile error 0.009 (0.01–0.06 while the layer still sways), bottom pressure 1 % below
-    ρ₀ g d. Not yet met (issue "Water that stays water"): the layer stands 3 % short of its
+    ρ₀ g d. Not yet met (issue "Water that stays water"): the layer stands 3.6 % short of its
     rest depth and still sways at 3 s (0.13 J, 0.18 m/s)."""
     s = water_at_rest
     e = s.densities / s.fluid.rest_density - 1.0

@@ -51,7 +51,7 @@ def _separation(position, i, j):
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma,
-                       rest_density, walls, tank, dim, table, inv_step, density, alpha):
+                       rest_density, walls, tank, dim, table, inv_step, edges, corners, density, alpha):
     """ρ_i = Σ_j m W_ij (+ ρ₀ F) and α_i = ρ_i / (|Σ m ∇W|² + Σ |m ∇W|²) (0 for a lone particle)."""
     for i in prange(n):
         base = i * stride
@@ -67,7 +67,7 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
             gz += g * dz
             squares += g * g * r * r
         if walls:
-            f, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+            f, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
             rho += rest_density * f
             gx += rest_density * wx
             gy += rest_density * wy
@@ -79,7 +79,7 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count, h, mass, sigma,
-                 rest_density, walls, tank, dim, table, inv_step, rate):
+                 rest_density, walls, tank, dim, table, inv_step, edges, corners, rate):
     """Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + ρ₀ v_i·∇F (the walls at rest), kg/m³/s."""
     for i in prange(n):
         base = i * stride
@@ -92,14 +92,14 @@ def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count,
                           + (velocity[i, 2] - velocity[j, 2]) * dz)
         total *= mass
         if walls:
-            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
             total += rest_density * (velocity[i, 0] * wx + velocity[i, 1] * wy + velocity[i, 2] * wz)
         rate[i] = total
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride, neighbour_count, h, mass,
-                  sigma, rest_density, walls, tank, dim, table, inv_step, dt):
+                  sigma, rest_density, walls, tank, dim, table, inv_step, edges, corners, dt):
     """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads κ, writes v_i)."""
     for i in prange(n):
         base = i * stride
@@ -113,7 +113,7 @@ def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride,
             ay += g * dy
             az += g * dz
         if walls:
-            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
             ax += ki * rest_density * wx
             ay += ki * rest_density * wy
             az += ki * rest_density * wz
@@ -147,7 +147,7 @@ def stiffness(density, rate, alpha, n, dt, rest_density, divergence, neighbour_c
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def nonpressure_accelerations(position, velocity, density, n, neighbour_list, stride, neighbour_count, h, mass,
                               sigma, kinematic_viscosity, surface_tension, threshold, use_viscosity,
-                              use_surface_tension, walls, tank, dim, table, inv_step, forcing, accel):
+                              use_surface_tension, walls, tank, dim, table, inv_step, edges, corners, forcing, accel):
     """Viscosity (Monaghan/Morris), colour-field surface tension, gravity and forcing, m/s²."""
     eps = 0.01 * h * h
     for i in prange(n):
@@ -184,7 +184,7 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
             az += k * vz
         if use_surface_tension:
             if walls:  # the walls are water for the colour field: no surface along them
-                _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step)
+                _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
                 cx += wx
                 cy += wy
                 cz += wz

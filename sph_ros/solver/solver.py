@@ -117,8 +117,12 @@ class Solver:
         self.forcing = Forcing()
         self.spacing = lattice_spacing(self.fluid, self.dim, self.scene.kernel)
         fl = self.fluid
+        in_sums = self.scene.walls == "volume"
         self._wall_table = (walls.wall_table(self.dim, fl.support_radius, self.spacing, fl.particle_mass,
-                                             fl.rest_density) if self.scene.walls == "volume" else np.zeros((5, 2)))
+                                             fl.rest_density) if in_sums else np.zeros((5, 2)))
+        self._wall_overlaps = (walls.overlap_tables(self.dim, fl.support_radius, self.spacing, fl.particle_mass,
+                                                    fl.rest_density) if in_sums
+                               else (np.zeros((2, 2, 2)), np.zeros((2, 2, 2, 2))))
         self._wall_inv_step = (self._wall_table.shape[1] - 1) / fl.support_radius
         # δ·Δt² of PCISPH: fixed by ρ₀, m and h, which never change while running
         self._pcisph_delta = pcisph.delta_coefficient(self.fluid, self.dim, self.spacing)
@@ -483,9 +487,10 @@ class Solver:
         self.pass_seconds["density"] += time.perf_counter() - t1
 
     def wall_args(self):
-        """(walls in the sums, tank size, dim, wall table, 1/table step): what the pair loops
-        need of the walls (``walls`` module)."""
-        return (self.scene.walls == "volume", self._tank, self.dim, self._wall_table, self._wall_inv_step)
+        """(walls in the sums, tank size, dim, plane table, 1/table step, edge and corner tables):
+        what the pair loops need of the walls (``walls`` module)."""
+        return (self.scene.walls == "volume", self._tank, self.dim, self._wall_table, self._wall_inv_step,
+                *self._wall_overlaps)
 
     def force_pass(self, dt_half, out, pressure_term, viscosity=None, surface_tension=None,
                    forcing=True):

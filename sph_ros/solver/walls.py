@@ -10,9 +10,10 @@ points into the wall (∇F = F'(d) n, n the wall's inward normal): in the densit
 velocity into the wall compresses, and the pressure acceleration −(κ_i/ρ_i) ρ₀ ∇F pushes
 the particle off the wall. The wall acts on the fluid particle only; its reaction is the
 force on the tank. Tables are 1-D, sampled at 1025 points over [0, h] and interpolated
-linearly. Known limit: superposed planes count the region behind two walls twice, so a
-rest-lattice particle at an edge sums to +1.9 % and in a floor corner to +5.5 % (h = 2 s);
-a plane alone is exact.
+linearly. Superposed planes count the region behind two walls twice (a rest-lattice
+particle at an edge summed to +1.9 %, in a floor corner to +5.5 %, h = 2 s), so edges and
+corners are subtracted and added back from 2-D and 3-D tables (inclusion–exclusion) for the
+density and its gradient; the colour Laplacian and the friction keep the plain sum.
 """
 from __future__ import annotations
 
@@ -71,6 +72,128 @@ def wall_table(dim, h, spacing, particle_mass, rest_density, samples=SAMPLES):
     return np.stack([rows[:, 0], area, -np.gradient(area, d[1] - d[0]), rows[:, 2], rows[:, 3]])
 
 
+EDGE_SAMPLES = 129     # per distance, for the region behind two walls
+CORNER_SAMPLES = 33    # per distance, for the region behind three walls
+
+
+@njit(cache=True)
+def _overlap_lattice(d, h, sigma, spacing, volume, along):
+    """V Σ W and V Σ g b₁ over the wall lattice behind every plane in ``d`` (distances to 2 or
+    3 perpendicular planes), ``along`` the number of free axes beside them (1 for an edge in
+    3D, 0 for a 2D corner or a 3D corner): the region that superposed planes count twice."""
+    reach = int(h / spacing) + 1
+    f = g1 = 0.0
+    planes = d.shape[0]
+    for k0 in range(reach + 1):
+        b0 = d[0] + (k0 + 0.5) * spacing
+        if b0 >= h:
+            break
+        for k1 in range(reach + 1):
+            b1 = d[1] + (k1 + 0.5) * spacing
+            if b1 >= h:
+                break
+            for k2 in range(reach + 1 if planes == 3 else 1):
+                b2 = d[2] + (k2 + 0.5) * spacing if planes == 3 else 0.0
+                for u in range(-reach, reach + 1) if along else range(0, 1):
+                    t = u * spacing
+                    r = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2 + t * t)
+                    if r >= h:
+                        continue
+                    f += cubic(r, h, sigma)
+                    g1 += cubic_gradient_factor(r, h, sigma) * b0
+    return volume * f, volume * g1
+
+
+def overlap_tables(dim, h, spacing, particle_mass, rest_density):
+    """(edges, corners): [E, ∂E/∂d₁] on an EDGE_SAMPLES² grid of the distances to two
+    perpendicular planes, and [C, ∂C/∂d₁] on a CORNER_SAMPLES³ grid for three (3D; a 2D
+    box has only the two-plane corners, with nothing along them). Superposed planes count
+    the region behind two walls twice and behind three walls three times: the density is
+    Σ planes − Σ edges + Σ corners (inclusion–exclusion)."""
+    sigma = cubic_constant(dim, h)
+    volume = particle_mass / rest_density
+    d = np.linspace(0.0, h, EDGE_SAMPLES)
+    edges = np.zeros((2, EDGE_SAMPLES, EDGE_SAMPLES))
+    for a in range(EDGE_SAMPLES):
+        for b in range(EDGE_SAMPLES):
+            edges[:, a, b] = _overlap_lattice(np.array([d[a], d[b]]), h, sigma, spacing, volume, dim == 3)
+    c = np.linspace(0.0, h, CORNER_SAMPLES)
+    corners = np.zeros((2, CORNER_SAMPLES, CORNER_SAMPLES, CORNER_SAMPLES))
+    if dim == 3:
+        for a in range(CORNER_SAMPLES):
+            for b in range(CORNER_SAMPLES):
+                for e in range(CORNER_SAMPLES):
+                    corners[:, a, b, e] = _overlap_lattice(np.array([c[a], c[b], c[e]]), h, sigma, spacing,
+                                                           volume, False)
+    return edges, corners
+
+
+@njit(inline="always", cache=True)
+def _bilinear(grid, row, u, v):
+    """grid[row] at fractional indices (u, v) ≥ 0 (0 past the last sample)."""
+    n = grid.shape[1] - 1
+    i, j = int(u), int(v)
+    if i >= n or j >= n:
+        return 0.0
+    s, t = u - i, v - j
+    return ((grid[row, i, j] * (1 - s) + grid[row, i + 1, j] * s) * (1 - t)
+            + (grid[row, i, j + 1] * (1 - s) + grid[row, i + 1, j + 1] * s) * t)
+
+
+@njit(inline="always", cache=True)
+def _trilinear(grid, row, u, v, w):
+    n = grid.shape[1] - 1
+    i, j, k = int(u), int(v), int(w)
+    if i >= n or j >= n or k >= n:
+        return 0.0
+    s, t, q = u - i, v - j, w - k
+    lo = ((grid[row, i, j, k] * (1 - s) + grid[row, i + 1, j, k] * s) * (1 - t)
+          + (grid[row, i, j + 1, k] * (1 - s) + grid[row, i + 1, j + 1, k] * s) * t)
+    hi = ((grid[row, i, j, k + 1] * (1 - s) + grid[row, i + 1, j, k + 1] * s) * (1 - t)
+          + (grid[row, i, j + 1, k + 1] * (1 - s) + grid[row, i + 1, j + 1, k + 1] * s) * t)
+    return lo * (1 - q) + hi * q
+
+
+@njit(inline="always", cache=True)
+def _nearest_walls(position, i, axis, tank):
+    """(distance, sign) to the nearer of the two planes along ``axis``; sign = ∂d/∂x (+1 at 0)."""
+    x = position[i, axis]
+    return (x, 1.0) if x <= tank[axis] - x else (tank[axis] - x, -1.0)
+
+
+@njit(inline="always", cache=True)
+def overlap_correction(position, i, tank, dim, h, edges, corners):
+    """(−Σ edges + Σ corners) of the density fraction and its gradient for particle i: the
+    region behind two (three) walls, counted twice (three times) by the planes. Only the
+    nearer plane of each axis can be within h (a tank is wider than 2h)."""
+    da, sa = _nearest_walls(position, i, 0, tank)
+    db, sb = _nearest_walls(position, i, 2, tank)
+    dc, sc = _nearest_walls(position, i, 1, tank) if dim == 3 else (h, 1.0)
+    inv = (edges.shape[1] - 1) / h
+    f = gx = gy = gz = 0.0
+    # each pair of axes: E(d₁, d₂), ∂E/∂d₁ = E1(d₁, d₂), ∂E/∂d₂ = E1(d₂, d₁)
+    if da < h and db < h:
+        f -= _bilinear(edges, 0, da * inv, db * inv)
+        gx -= sa * _bilinear(edges, 1, da * inv, db * inv)
+        gz -= sb * _bilinear(edges, 1, db * inv, da * inv)
+    if dim == 3:
+        if da < h and dc < h:
+            f -= _bilinear(edges, 0, da * inv, dc * inv)
+            gx -= sa * _bilinear(edges, 1, da * inv, dc * inv)
+            gy -= sc * _bilinear(edges, 1, dc * inv, da * inv)
+        if db < h and dc < h:
+            f -= _bilinear(edges, 0, db * inv, dc * inv)
+            gz -= sb * _bilinear(edges, 1, db * inv, dc * inv)
+            gy -= sc * _bilinear(edges, 1, dc * inv, db * inv)
+        if da < h and db < h and dc < h:
+            ic = (corners.shape[1] - 1) / h
+            f += _trilinear(corners, 0, da * ic, db * ic, dc * ic)
+            gx += sa * _trilinear(corners, 1, da * ic, db * ic, dc * ic)
+            gz += sb * _trilinear(corners, 1, db * ic, da * ic, dc * ic)
+            gy += sc * _trilinear(corners, 1, dc * ic, da * ic, db * ic)
+    return f, gx, gy, gz
+
+
 @njit(inline="always", cache=True)
 def _lookup(table, row, d, inv_step):
     """Row ``row`` of a wall table at distance d ≥ 0 (linear interpolation; 0 from d = h on)."""
@@ -96,10 +219,18 @@ def _both(position, i, axis, tank, table, row, inv_step):
 
 
 @njit(inline="always", cache=True)
-def wall_density(position, i, tank, dim, table, inv_step):
-    """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) of particle i over the box's planes (2D: the four lines of
+def wall_density(position, i, tank, dim, table, inv_step, h, edges, corners):
+    """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) of particle i over the box's walls (2D: the four lines of
     the x–z plane): the density fraction (1) the walls add and its gradient (1/m). At the
-    plane at 0 the inward normal is +axis, so ∂F/∂x = −A there; at the plane at L, +A."""
+    plane at 0 the inward normal is +axis, so ∂F/∂x = −A there; at the plane at L, +A;
+    edges and corners by inclusion–exclusion (``overlap_correction``)."""
+    f, gx, gy, gz = _plane_density(position, i, tank, dim, table, inv_step)
+    cf, cx, cy, cz = overlap_correction(position, i, tank, dim, h, edges, corners)
+    return f + cf, gx + cx, gy + cy, gz + cz
+
+
+@njit(inline="always", cache=True)
+def _plane_density(position, i, tank, dim, table, inv_step):
     f = gy = 0.0
     lo, hi = _along(position, i, 0, tank, table, FRACTION, inv_step)
     f += lo + hi
