@@ -1,6 +1,5 @@
 """DFSPH on the cubic spline with the walls in the sums (Bender & Koschier 2015): its walls,
 its pressure solves and the water at rest, against exact statics (no ROS needed)."""
-import numba
 import numpy as np
 import pytest
 
@@ -10,7 +9,7 @@ from sph_ros.solver import dfsph, walls
 from sph_ros.solver.cubic_spline import cubic, cubic_constant
 from sph_ros.solver.lattice import lattice_offsets
 
-from conftest import inside_tank, state_by_id
+from conftest import assert_thread_count_changes_nothing, inside_tank
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -62,16 +61,7 @@ def test_pressure_kick_is_pairwise_antisymmetric():
 
 
 def test_parallel_equals_serial():
-    threads = numba.get_num_threads()
-    out = []
-    for t in (1, threads):
-        numba.set_num_threads(t)
-        s = load_solver("dam_break_2d_water")
-        s.advance(0.1)
-        out.append(state_by_id(s))
-    numba.set_num_threads(threads)
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], out[1][1])
+    assert_thread_count_changes_nothing("dam_break_2d_water")
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,10 @@
 """PCISPH (Solenthaler & Pajarola 2009) beside the model's WCSPH."""
-import numba
 import numpy as np
 import pytest
 
 from sph_ros.scene import load_solver
 from sph_ros.solver.pcisph import delta_coefficient
-from conftest import inside_tank, state_by_id
+from conftest import assert_thread_count_changes_nothing, inside_tank
 
 PCISPH = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
 
@@ -47,16 +46,7 @@ def test_pressure_conserves_momentum():
 
 
 def test_parallel_equals_serial():
-    threads = numba.get_num_threads()
-    out = []
-    for t in (1, threads):
-        numba.set_num_threads(t)
-        s = load_solver("dam_break_3d", PCISPH)
-        s.advance(0.1)
-        out.append(state_by_id(s))
-    numba.set_num_threads(threads)
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], out[1][1])
+    assert_thread_count_changes_nothing("dam_break_3d", PCISPH)
 
 
 def test_delta_scales_as_rest_density_over_mass_squared():

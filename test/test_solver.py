@@ -1,5 +1,4 @@
 """The solver against analytic results and its own guarantees (no ROS needed)."""
-import numba
 import numpy as np
 import pytest
 
@@ -8,21 +7,12 @@ from sph_ros.scene import load_scene, load_solver
 from sph_ros.solver import ParticleCapacityError, SimulationDiverged, Solver
 from sph_ros.solver import solver as solver_module
 
-from conftest import inside_tank, state_by_id
+from conftest import assert_thread_count_changes_nothing, inside_tank, state_by_id
 
 
 def test_parallel_equals_serial():
     """Gather loops write only their own rows: the thread count cannot change a bit."""
-    threads = numba.get_num_threads()
-    results = []
-    for t in (1, threads):
-        numba.set_num_threads(t)
-        s = load_solver("dam_break_3d")
-        s.advance(0.1)
-        results.append(state_by_id(s))
-    numba.set_num_threads(threads)
-    np.testing.assert_array_equal(results[0][0], results[1][0])
-    np.testing.assert_array_equal(results[0][1], results[1][1])
+    assert_thread_count_changes_nothing("dam_break_3d")
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -273,13 +263,7 @@ def test_redone_step_restores_evolved_density(monkeypatch):
     for s in (clean, redone):
         s.advance(0.05)
     clean.step(0.0002)
-    real = solver_module.integration.motion_extremes
-    calls = []
-
-    def non_finite_once(velocity, accel, n):
-        calls.append(n)
-        return (0.0, 0.0, 1) if len(calls) == 1 else real(velocity, accel, n)
-    monkeypatch.setattr(solver_module.integration, "motion_extremes", non_finite_once)
+    fail_first_try(monkeypatch)
     redone.step(0.0008)
     assert redone.retries == 1
     ia, ib = np.argsort(clean.particle_ids), np.argsort(redone.particle_ids)
