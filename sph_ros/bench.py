@@ -108,10 +108,12 @@ def main(argv=None):
         solver.pass_seconds[key] = 0.0
     t_sim0 = solver.time
     t0 = time.perf_counter()
-    pairs = 0
+    pairs = iterations = divergence_iterations = 0
     for _ in range(args.steps):
         solver.step()
         pairs += int(solver.neighbour_counts.sum())
+        iterations += solver.last_iterations
+        divergence_iterations += solver.last_divergence_iterations
     wall = time.perf_counter() - t0
     sim = solver.time - t_sim0
     result = {
@@ -123,6 +125,9 @@ def main(argv=None):
         "realtime_factor": sim / wall, "mean_dt_s": sim / args.steps,
         "threads": numba.get_num_threads(),
         "pass_ms_per_step": {k: 1e3 * v / args.steps for k, v in solver.pass_seconds.items()},
+        # PCISPH corrections or DFSPH density-solve iterations, and DFSPH divergence-solve ones
+        "pressure_iterations_per_step": iterations / args.steps,
+        "divergence_iterations_per_step": divergence_iterations / args.steps,
         "force_pass_ms_by_terms": {k: 1e3 * v for k, v in force_pass_costs(solver).items()},
         "thesis_all_pairs": all_pairs_ratio(args.scene, args.all_pairs_particles),
         "numba": numba.__version__, "numpy": np.__version__,

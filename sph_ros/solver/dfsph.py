@@ -243,7 +243,8 @@ def step(solver, dt):
     np.multiply(s._density[:n], s._kappa_density[:n] + s._kappa_divergence[:n], out=s._pressure[:n])
     t4 = time.perf_counter()
     s.force_pass(0.0, s._accel, None)                                         # a at the new state
-    s.pass_seconds["pressure_solve"] += (t1 - t0) + (t4 - t3)
+    s.pass_seconds["pressure_solve"] += t1 - t0
+    s.pass_seconds["divergence_solve"] += t4 - t3
     s.pass_seconds["integrate"] += t2 - t1
     return drift_speed
 

@@ -148,7 +148,8 @@ class Solver:
         self.last_compression = 0.0  # PCISPH: largest predicted ρ*/ρ₀ − 1; DFSPH: mean predicted compression
         self.last_divergence_iterations = 0   # DFSPH: divergence-solve iterations in the last step
         self.last_divergence_error = 0.0      # DFSPH: mean max(Dρ/Dt, 0) Δt/ρ₀ after them
-        self.pass_seconds = dict.fromkeys(("integrate", "sort", "density", "forces", "pressure_solve"), 0.0)
+        self.pass_seconds = dict.fromkeys(("integrate", "sort", "density", "forces", "pressure_solve",
+                                           "divergence_solve"), 0.0)
         self.evaluate(0.0)
 
     def _ensure_capacity(self, needed):
