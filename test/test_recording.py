@@ -58,6 +58,11 @@ def stamp_ns(header):
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
+def rrd_entities(path):
+    import rerun.chunk as rc
+    return {chunk.entity_path for chunk in rc.RrdReader(str(path)).stream()}
+
+
 def rrd_points(path):
     """ros_time (ns) -> (n, 3) positions logged to /tank/particles, read back from the .rrd."""
     import rerun.chunk as rc
@@ -77,6 +82,42 @@ def run_cli(*args):
 
 
 # ------------------------------------------------------------------ no graph
+def test_a_long_rerun_file_is_cut_into_segments_that_lose_nothing(tmp_path):
+    """The .rrd writer indexes every chunk until its file closes; segments bound that index.
+    Every logged cloud is in exactly one segment, each segment verifies and has the tank."""
+    from sph_ros.recording.rerun_log import RerunLogger
+    log = RerunLogger(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0.25)
+    positions = np.random.default_rng(0).random((50, 3))
+    stamps = []
+    for i in range(40):
+        stamps.append(1_000_000_000 + i * 16_666_667)
+        log.log_particles(i / 60, stamps[-1], positions + i, positions[:, 0])
+        log.log_series(i / 60, stamps[-1], {"kinetic_energy_j": float(i)})
+        time.sleep(0.025)
+    log.close()
+    assert len(log.segments) >= 3 and log.segments[0] == str(tmp_path / "tank.rrd")
+    assert log.segments[1] == str(tmp_path / "tank.001.rrd")
+    seen = []
+    for segment in log.segments:
+        assert run_cli("rrd", "verify", segment).returncode == 0, segment
+        assert "/tank/walls" in rrd_entities(segment)
+        points = rrd_points(segment)
+        seen += list(points)
+        for stamp, xyz in points.items():
+            np.testing.assert_allclose(xyz, positions + stamps.index(stamp), rtol=1e-6)
+    assert sorted(seen) == stamps
+
+
+def test_rerun_segments_off_keeps_one_file(tmp_path):
+    from sph_ros.recording.rerun_log import RerunLogger
+    log = RerunLogger(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0)
+    for i in range(5):
+        log.log_series(i / 60, i, {"kinetic_energy_j": float(i)})
+        time.sleep(0.02)
+    log.close()
+    assert log.segments == [str(tmp_path / "tank.rrd")] and sorted(os.listdir(tmp_path)) == ["tank.rrd"]
+
+
 def test_writer_round_trip_with_independent_readers(tmp_path):
     from sph_ros.ros.messages import point_cloud
     from std_msgs.msg import Header

@@ -21,7 +21,7 @@ QUEUE_SIZE = 256
 
 class Recorder:
     def __init__(self, logger, mcap_path="", compression="zstd", rerun_target="off",
-                 tank_size=(1, 1, 1), particle_radius=0.01, colour_field="speed"):
+                 tank_size=(1, 1, 1), particle_radius=0.01, colour_field="speed", rerun_segment_s=None):
         self.log = logger
         self.bag = None
         self.rerun = None
@@ -37,7 +37,8 @@ class Recorder:
         if rerun_target and rerun_target != "off":
             try:
                 from ..recording.rerun_log import RerunLogger
-                self.rerun = RerunLogger(rerun_target, tank_size, particle_radius, colour_field)
+                self.rerun = RerunLogger(rerun_target, tank_size, particle_radius, colour_field, **(
+                    {} if rerun_segment_s is None else {"segment_s": rerun_segment_s}))
                 self.log.info(f"Rerun: {rerun_target}" + (f" at {self.rerun.url}" if self.rerun.url else ""))
             except Exception as exc:  # any SDK or I/O failure: the node runs on without Rerun
                 self._report("rerun", f"Rerun logging off: {exc}")

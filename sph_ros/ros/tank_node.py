@@ -169,7 +169,7 @@ class TankNode(Node):
         p = self.get_parameter
         self.recorder = Recorder(self.get_logger(), p("mcap_path").value, p("mcap_compression").value,
                                  p("rerun").value, scene.tank_size, scene.fluid.particle_radius(scene.dim),
-                                 p("rerun_colour_field").value)
+                                 p("rerun_colour_field").value, p("rerun_segment_s").value)
         cloud_qos = Qos("best_effort" if reliability == ReliabilityPolicy.BEST_EFFORT else "reliable", depth=2)
         topics = [(self.cloud_pub.topic_name, "sensor_msgs/msg/PointCloud2", cloud_qos),
                   (self.marker_pub.topic_name, "visualization_msgs/msg/Marker",
@@ -245,6 +245,9 @@ class TankNode(Node):
         d("rerun_decimation", 2, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, description="log every k-th particle cloud to Rerun",
             integer_range=[IntegerRange(from_value=1, to_value=10_000)]))
+        d("rerun_segment_s", 600.0, _float_descriptor(
+            "wall seconds per .rrd segment (tank.rrd, tank.001.rrd, …; the writer's index of a file "
+            "grows until it closes); 0 = one file", 0.0, 86_400.0, read_only=True))
         d("rerun_colour_field", "speed", ParameterDescriptor(
             type=text, read_only=True, description="colour of the Rerun points: speed, density or pressure"))
         for name in LIVE_FLUID:
