@@ -44,6 +44,7 @@ SCHEMA = {
     "pressure_solver": str,
     "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int},
     "density": str,
+    "density_reinit_steps": int,
     "negative_pressure": bool,
     "kernel": str,
     "walls": str,
@@ -194,6 +195,10 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
     density = data.get("density", "summation")
     if density not in DENSITY_METHODS:
         raise SceneError(f"{source}: density must be one of {DENSITY_METHODS}, got {density!r}")
+    reinit = data.get("density_reinit_steps", Scene.density_reinit_steps)
+    if isinstance(reinit, bool) or not isinstance(reinit, int) or not 0 <= reinit <= 100_000:
+        raise SceneError(f"{source}: density_reinit_steps must be an integer in [0, 100000] (0 = never), "
+                         f"got {reinit!r}")
     negative_pressure = data.get("negative_pressure", True)
     if density == "continuity" and negative_pressure:
         raise SceneError(f"{source}: density: continuity needs negative_pressure: false (under tension an "
@@ -223,7 +228,8 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
                  time_step=replace(ts, dt=float(ts.dt), cfl_factor=float(ts.cfl_factor), dt_min=float(ts.dt_min)),
                  max_particles=max_particles, pressure_solver=solver_name,
                  pcisph=replace(pc, density_error_target=float(pc.density_error_target)),
-                 density=density, negative_pressure=negative_pressure, kernel=kernel, walls=walls,
+                 density=density, density_reinit_steps=reinit, negative_pressure=negative_pressure,
+                 kernel=kernel, walls=walls,
                  dfsph=replace(df, density_error_target=float(df.density_error_target),
                                divergence_error_target=float(df.divergence_error_target)))
 

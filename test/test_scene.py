@@ -39,6 +39,8 @@ def write(tmp_path, text):
     ("density: guessed\n", ["density", "guessed", "continuity"]),
     ("negative_pressure: no_thanks\n", ["negative_pressure", "bool"]),
     ("density: continuity\n", ["continuity", "negative_pressure: false"]),
+    ("density_reinit_steps: -1\n", ["density_reinit_steps", "0 = never", "s.yaml"]),
+    ("density_reinit_steps: 2.5\n", ["density_reinit_steps"]),
 ])
 def test_bad_scene_is_named(tmp_path, text, words):
     with pytest.raises(SceneError) as err:

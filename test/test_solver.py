@@ -6,6 +6,7 @@ from sph_ros import metrics
 from sph_ros.scene import load_scene, load_solver
 from sph_ros.solver import ParticleCapacityError, SimulationDiverged, Solver
 from sph_ros.solver import solver as solver_module
+from sph_ros.solver.kernels import kernel_constants, poly6
 
 from conftest import assert_thread_count_changes_nothing, inside_tank, state_by_id
 
@@ -31,7 +32,7 @@ def test_internal_forces_conserve_momentum(dim):
     assert np.abs(total).max() < 1e-12 * scale
 
 
-def colliding_blocks_energy(density, stiffness=300.0, duration=0.3):
+def colliding_blocks_energy(density, stiffness=300.0, duration=0.3, reinit_steps=0):
     """Relative change of kinetic + elastic energy, (min, max) of E/E₀ − 1, while two 2D
     blocks thrown at each other at 2 m/s collide and splash in zero gravity, in a tank so
     large that no particle reaches a wall: no viscosity, σ, walls or forcing act, so an
@@ -40,7 +41,7 @@ def colliding_blocks_energy(density, stiffness=300.0, duration=0.3):
         "tank": {"size": [3.6, 4.0]},
         "fluid_blocks": [{"min": [1.3, 1.85], "max": [1.7, 2.15]}, {"min": [1.9, 1.85], "max": [2.3, 2.15]}],
         "fluid": {"stiffness": stiffness, "viscosity": 0.0, "surface_tension": 0.0, "gravity": [0.0, 0.0]},
-        "density": density, "negative_pressure": False})
+        "density": density, "negative_pressure": False, "density_reinit_steps": reinit_steps})
     s.velocities[:, 0] = np.where(s.positions[:, 0] < 1.8, 2.0, -2.0)
     fl = s.fluid
 
@@ -57,9 +58,61 @@ def colliding_blocks_energy(density, stiffness=300.0, duration=0.3):
 
 def test_pressure_force_conserves_energy_with_continuity_density():
     """With dρ/dt from the pressure force's own gradient, the force's work is exactly the
-    change of elastic energy, so the collision keeps its energy to the time-stepping error."""
-    low, high = colliding_blocks_energy("continuity")
+    change of elastic energy, so the collision keeps its energy to the time-stepping error
+    (re-initialisation off: it replaces ρ, and with it the elastic energy, by the kernel sum)."""
+    low, high = colliding_blocks_energy("continuity", reinit_steps=0)
     assert -0.005 < low and high < 0.005  # measured: within 0.07 %
+
+
+def test_density_reinitialisation_changes_the_energy_by_a_few_percent_at_most():
+    """The kernel sum that replaces an evolved ρ every 20 steps is below it at splashing
+    surfaces and above it in the compressed zone, so each replacement moves the elastic energy
+    a little (measured in this k = 300 collision: −1.0 % to +3.3 %, against ±0.07 % without)."""
+    low, high = colliding_blocks_energy("continuity", reinit_steps=20)
+    assert -0.05 < low and high < 0.05
+
+
+CONTINUITY_30 = {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 30.0}}
+
+
+def full_neighbourhood_fraction(reinit_steps, duration=20.0):
+    """Fraction of particles whose kernel sum is within 3 % of ρ₀ or above after ``duration`` s
+    of ±3 m/s² pushes alternating every 2 s on dam_break_2d with continuity density: water
+    keeps its volume, so most particles sit in a full neighbourhood."""
+    s = load_solver("dam_break_2d", {**CONTINUITY_30, "density_reinit_steps": reinit_steps})
+    while s.time < duration - 1e-9:
+        s.set_body_acceleration((3.0 if int(s.time / 2.0) % 2 else -3.0, 0.0, 0.0))
+        s.advance(0.5)
+        assert inside_tank(s) and (s.densities > 0).all()
+    summed = load_solver("dam_break_2d", {"fluid": {"stiffness": 30.0}})
+    summed.set_state(positions=s.positions, velocities=s.velocities)
+    return (summed.densities > 0.97 * s.fluid.rest_density).mean()
+
+
+def test_continuity_density_reinitialised_keeps_the_water_together():
+    """Without re-initialisation the evolved ρ stays near ρ₀ while the particles drift apart
+    (measured over 20 s: 20–33 % of particles in a full neighbourhood, and ρ/ρ₀ = 470 after
+    600 s in the report); with the kernel sum every 20 steps 72–78 % are."""
+    assert full_neighbourhood_fraction(0) < 0.5
+    assert full_neighbourhood_fraction(20) > 2 / 3
+
+
+def test_reinitialised_density_is_the_kernel_sum_inside_and_never_below_a_lone_particles():
+    s = load_solver("dam_break_2d", {**CONTINUITY_30, "density_reinit_steps": 7})
+    summed = load_solver("dam_break_2d", {"fluid": {"stiffness": 30.0}})
+    fl = s.fluid
+    lone = fl.particle_mass * poly6(0.0, fl.support_radius ** 2, kernel_constants(2, fl.support_radius).poly6)
+    s.set_body_acceleration((8.0, 0.0, 0.0))  # splashes: the evolved ρ would fall fast
+    while s.steps % 7 or s.steps < 140:
+        s.step(min(s.stable_time_step(), s.scene.time_step.dt))
+        assert s.densities.min() >= lone * (1 - 1e-12)
+    by_id = np.argsort(s.particle_ids)
+    summed.set_state(positions=s.positions[by_id][summed.particle_ids])
+    evolved, kernel_sum = s.densities[by_id], summed.densities[np.argsort(summed.particle_ids)]
+    full = kernel_sum >= solver_module.REINIT_FULL * fl.rest_density
+    assert 0.3 < full.mean() < 1.0  # both kinds are there
+    np.testing.assert_allclose(evolved[full], kernel_sum[full], rtol=1e-12)
+    assert not np.allclose(evolved[~full], kernel_sum[~full])  # the surface keeps its evolved ρ
 
 
 def test_spiky_gradient_on_poly6_density_makes_energy():

@@ -27,4 +27,5 @@ pcisph:
   min_iterations: 3
   max_iterations: 50
 density: summation          # summation: ρ = Σ m W_poly6 (model.md) | continuity: dρ/dt = Σ m v_ij·∇W_spiky (WCSPH; energy-conserving)
+density_reinit_steps: 20    # continuity ρ: replaced by the kernel sum (from the positions) every N steps (0 = never)
 negative_pressure: true     # model.md keeps p < 0 (cohesion); false clamps p at 0

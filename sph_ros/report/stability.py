@@ -89,10 +89,11 @@ def stability_cases(quick):
         s.set_body_acceleration(((3.0 if phase else -3.0), 0.0, 0.0))
     cases.append(StabilityCase(f"{long_run:g} s with alternating pushes", "dam_break_2d", {}, long_run, True,
                                forced=True, during=sloshing_forcing))
-    # not promised: an evolved density is never re-initialised and drifts over minutes
-    # (measured at k = 30: stable over 10 s, ρ/ρ₀ = 470 after 600 s; at k = 3 it fails within 10 s)
+    # promised since the evolved density is replaced by the kernel sum every 20 steps; sampled
+    # every 5 s over 600 s: ρ/ρ₀ ≤ 1.45, mean 0.97–1.01 (without: ≤ 2.35, the mean drifting up
+    # to 1.10; before the ρ ≥ m W(0) floor, ρ/ρ₀ = 470 at 600 s)
     cases.append(StabilityCase(f"{long_run:g} s with alternating pushes, k=30, {CONSERVATIVE_LABEL}", "dam_break_2d",
-                               {**CONSERVATIVE, "fluid": {"stiffness": 30.0}}, long_run, False, forced=True,
+                               {**CONSERVATIVE, "fluid": {"stiffness": 30.0}}, long_run, True, forced=True,
                                during=sloshing_forcing))
     return cases
 

@@ -38,12 +38,14 @@ def list_kernel_sum(position, i, neighbour_list, base, count, h2):
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, mass, c_poly6,
-                     c_spiky, rest_density, stiffness, pressure_floor, continuity_dt, drift_velocity,
-                     density, pressure, pressure_term, volume, neighbour_list, stride,
+                     c_spiky, rest_density, stiffness, pressure_floor, continuity_dt, reinit_density,
+                     drift_velocity, density, pressure, pressure_term, volume, neighbour_list, stride,
                      neighbour_count):
     """ρ_i = Σ_j m W_poly6 (4.17, j = i included) if ``continuity_dt`` < 0, else the
     continuity equation ρ_i += Δt Σ_j m (u_i − u_j)·∇W_spiky at these positions with the
-    step's ``drift_velocity`` u (Δt = ``continuity_dt``, 0 keeps ρ); then
+    step's ``drift_velocity`` u (Δt = ``continuity_dt``, 0 keeps ρ), never below m W(0), the
+    least a kernel sum can give (a lone particle's), and replaced by the kernel sum where
+    that reaches ``reinit_density`` (a full neighbourhood; +inf: nowhere); then
     p_i = max(floor, k (ρ_i − ρ₀)) (4.24; ``pressure_floor`` −inf as in model.md, or 0 to
     clamp negative pressure).
 
@@ -71,20 +73,26 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
             density[i] = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base,
                                                           min(count, stride), h2)
         elif continuity_dt > 0.0:
-            density[i] += continuity_dt * _density_rate(position, drift_velocity, i, neighbour_list, base,
-                                                        min(count, stride), h, mass, c_spiky)
+            density[i] = max(density[i] + continuity_dt * _density_rate(
+                position, drift_velocity, i, neighbour_list, base, min(count, stride), h, mass, c_spiky),
+                mass * poly6(0.0, h2, c_poly6))
+            if reinit_density < math.inf:
+                summed = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, min(count, stride), h2)
+                if summed >= reinit_density:
+                    density[i] = summed
         _store_pressure(i, density[i], rest_density, stiffness, pressure_floor, mass, pressure,
                         pressure_term, volume)
         neighbour_count[i] = count
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def advance_density(position, velocity, n, neighbour_list, stride, neighbour_count, h, mass, c_spiky,
-                    dt, density):
-    """ρ_i += Δt dρ_i/dt over the current neighbour lists (``Solver._wcsph_step``)."""
+def advance_density(position, velocity, n, neighbour_list, stride, neighbour_count, h, mass, c_poly6,
+                    c_spiky, dt, density):
+    """ρ_i += Δt dρ_i/dt over the current neighbour lists (``wcsph.step``), never below m W(0)."""
+    least = mass * poly6(0.0, h * h, c_poly6)
     for i in prange(n):
-        density[i] += dt * _density_rate(position, velocity, i, neighbour_list, i * stride,
-                                         neighbour_count[i], h, mass, c_spiky)
+        density[i] = max(density[i] + dt * _density_rate(position, velocity, i, neighbour_list, i * stride,
+                                                         neighbour_count[i], h, mass, c_spiky), least)
 
 
 @njit(inline="always", cache=True)

@@ -85,6 +85,9 @@ class Scene:
     # conserves energy (with summation it does not: the Poly6 sum and the Spiky gradient
     # do not match, and stiff fluids gain energy)
     density: str = "summation"
+    # continuity density is re-initialised from the positions (the kernel sum) every this many
+    # steps, so that it cannot drift from the particles' arrangement; 0 = never
+    density_reinit_steps: int = 20
     # model.md keeps p = k(ρ − ρ₀) < 0 (cohesion); false clamps p ≥ 0, so a free surface,
     # whose kernel sum falls short of ρ₀, does not start under tension
     negative_pressure: bool = True

@@ -41,6 +41,7 @@ STIFFNESS_RAMP_S = 1.0
 # 60 m/s² reaches ~11): finite values that are no longer a fluid
 MAX_TRAVEL = 1.0
 MAX_DENSITY_RATIO = 50.0
+REINIT_FULL = 0.97  # a kernel sum this close to ρ₀ marks a full neighbourhood (``density_reinit_steps``)
 STATE = ("position", "velocity", "accel", "density")  # what a redone step restores
 GROWTH = 1.5  # capacity grows by this factor, so droplets cost amortised O(1) per particle
 
@@ -467,10 +468,14 @@ class Solver:
             continuity_dt = 0.0
         elif not self.continuity_density:
             continuity_dt = -1.0
+        # continuity density re-initialised where the neighbourhood is full (the kernel sum
+        # there reaches REINIT_FULL ρ₀): the free surface keeps its evolved ρ, which a short
+        # kernel sum would take pressure from (the dam-break front fell behind, RMS 0.10 → 0.32)
+        reinit = REINIT_FULL * fl.rest_density if continuity_dt > 0.0 and self._density_reinit_due() else np.inf
         while True:
             forces.density_pressure(self._position, n, self._cell_start, *grid.args(),
                                     fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
-                                    fl.rest_density, fl.stiffness, self.pressure_floor, continuity_dt,
+                                    fl.rest_density, fl.stiffness, self.pressure_floor, continuity_dt, reinit,
                                     self._drift_velocity,
                                     self._density, self._pressure, self._pressure_term,
                                     self._volume, self._neighbour_list, self._stride,
@@ -486,6 +491,12 @@ class Solver:
                                      *self.wall_args(), self._density, self._alpha)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
+
+    def _density_reinit_due(self):
+        """Whether this step's evolved density is replaced by the kernel sum (every
+        ``density_reinit_steps`` steps), so that it cannot drift from the positions."""
+        every = self.scene.density_reinit_steps
+        return every > 0 and (self.steps + 1) % every == 0
 
     def wall_args(self):
         """(walls in the sums, tank size, dim, plane table, 1/table step, edge and corner tables):

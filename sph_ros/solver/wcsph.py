@@ -35,11 +35,12 @@ def step(solver, dt):
         # half of Δt at the old positions and lists here, half at the new ones in evaluate;
         # _backup_position holds x_t (``Solver.step`` saves it before every try)
         fl = s.fluid
+        kc = kernel_constants(s.dim, fl.support_radius)
         np.subtract(s._position[:n], s._backup_position[:n], out=s._drift_velocity[:n])
         s._drift_velocity[:n] /= dt
         forces.advance_density(s._backup_position, s._drift_velocity, n, s._neighbour_list, s._stride,
-                               s._neighbour_count, fl.support_radius, fl.particle_mass,
-                               kernel_constants(s.dim, fl.support_radius).spiky, 0.5 * dt, s._density)
+                               s._neighbour_count, fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
+                               0.5 * dt, s._density)
     s.pass_seconds["integrate"] += time.perf_counter() - t0
     s.evaluate(0.5 * dt, continuity_dt=0.5 * dt)
     t1 = time.perf_counter()
