@@ -64,12 +64,12 @@ def test_pressure_force_conserves_energy_with_continuity_density():
     assert -0.005 < low and high < 0.005  # measured: within 0.07 %
 
 
-def test_density_reinitialisation_changes_the_energy_by_a_few_percent_at_most():
-    """The kernel sum that replaces an evolved ρ every 20 steps is below it at splashing
-    surfaces and above it in the compressed zone, so each replacement moves the elastic energy
-    a little (measured in this k = 300 collision: −1.0 % to +3.3 %, against ±0.07 % without)."""
+def test_density_reinitialisation_never_adds_energy():
+    """The kernel sum replacing an evolved ρ (full neighbourhoods, every 20 steps) takes
+    elastic energy out in this k = 300 collision and adds none (measured: −1.2 % to 0.0 %;
+    replacing it at the surface too gained +3.3 %)."""
     low, high = colliding_blocks_energy("continuity", reinit_steps=20)
-    assert -0.05 < low and high < 0.05
+    assert high < 0.005 and low > -0.05
 
 
 CONTINUITY_30 = {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 30.0}}
@@ -91,10 +91,10 @@ def full_neighbourhood_fraction(reinit_steps, duration=20.0):
 
 def test_continuity_density_reinitialised_keeps_the_water_together():
     """Without re-initialisation the evolved ρ stays near ρ₀ while the particles drift apart
-    (measured over 20 s: 20–33 % of particles in a full neighbourhood, and ρ/ρ₀ = 470 after
-    600 s in the report); with the kernel sum every 20 steps 72–78 % are."""
-    assert full_neighbourhood_fraction(0) < 0.5
-    assert full_neighbourhood_fraction(20) > 2 / 3
+    (measured after 20 s: 32 % of particles in a full neighbourhood); with the kernel sum
+    every 20 steps 67 % are."""
+    assert full_neighbourhood_fraction(0) < 0.45
+    assert full_neighbourhood_fraction(20) > 0.55
 
 
 def test_reinitialised_density_is_the_kernel_sum_inside_and_never_below_a_lone_particles():
