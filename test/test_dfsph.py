@@ -99,6 +99,21 @@ def test_dam_break_as_water_stays_incompressible():
     assert s.last_iterations <= s.scene.dfsph.max_iterations
 
 
+@pytest.mark.parametrize("period", [1 / 60, 0.013])
+def test_periods_land_without_a_sliver_of_a_step(period):
+    """advance() lands on each period by sharing the time left over its last two steps, and
+    the warm start rescales κ to the step's Δt: a 10⁻⁵ s landing step made DFSPH correct the
+    compression at δ h / Δt and hand that pressure to the next step (before, over these
+    0.6 s: 2 retries and a particle at 35 m/s with the node's 1/60 s period, 174 m/s with
+    0.013 s; after: none, 5.6 m/s at most, in a quarter of the steps)."""
+    s = load_solver("dam_break_2d_water")
+    fastest = 0.0
+    while s.time < 0.6 - 1e-9:
+        s.advance(period)
+        fastest = max(fastest, float(np.linalg.norm(s.velocities, axis=1).max()))
+    assert s.retries == 0 and fastest < 8.0  # m/s; the front runs at about 2 √(g H) = 4.4
+
+
 @pytest.mark.parametrize("overrides, words", [
     ({"pressure_solver": "wcsph"}, "does not run on kernel"),
     ({"kernel": "mueller2003"}, "does not run on kernel"),

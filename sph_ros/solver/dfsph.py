@@ -203,13 +203,17 @@ def _solve(s, dt, kappa_sum, divergence):
     """One of the two solves on s._velocity (v*); returns (iterations, final mean error).
     Warm start: half of the last step's Σκ is applied first and the sum grows from it; the
     iterations only add pressure (κ ≥ 0), so the half keeps a pressure no longer needed
-    from lingering (with all of it, an expanding fluid kept being pushed apart)."""
+    from lingering (with all of it, an expanding fluid kept being pushed apart). κ is
+    carried as the velocity change it makes: κ Δt² (density solve, κ ∝ 1/Δt²) and κᵛ Δt
+    (divergence solve, κᵛ ∝ 1/Δt), so it rescales to this Δt: a short step (``advance``
+    lands on the period with one) otherwise handed its 1/Δt² pressure to the next full
+    step, which threw particles at the dam-break front to 57 m/s."""
     n, fl, settings = s.n, s.fluid, s.scene.dfsph
     target = settings.divergence_error_target if divergence else settings.density_error_target
     kernel = (s._neighbour_list, s._stride, s._neighbour_count, fl.support_radius, fl.particle_mass,
               s.kernel_sigma, fl.rest_density, *s.wall_args())
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
-    kappa_sum[:n] *= WARM_START
+    kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
     pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *kernel, dt)
     iteration = 0
     while True:
@@ -240,6 +244,7 @@ def step(solver, dt):
     s.sort_and_density()                                                      # lists, ρ, α at x + Δt v*
     t3 = time.perf_counter()
     s.last_divergence_iterations, s.last_divergence_error = _solve(s, dt, s._kappa_divergence, divergence=True)
+    s._kappa_dt = dt  # the Δt both Σκ were solved for (the next step's warm start rescales them)
     np.multiply(s._density[:n], s._kappa_density[:n] + s._kappa_divergence[:n], out=s._pressure[:n])
     t4 = time.perf_counter()
     s.force_pass(0.0, s._accel, None)                                         # a at the new state

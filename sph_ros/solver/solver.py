@@ -28,6 +28,7 @@ PRESSURE_STEPS = {"wcsph": wcsph.step, "pcisph": pcisph.step, "dfsph": dfsph.ste
 INCOMPRESSIBLE = ("pcisph", "dfsph")  # pressure solved for: no equation of state, no sound speed
 
 MAX_RETRIES = 6
+STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex) and rad/s² (swirl): as for gravity
 # a live rise of k is applied as a ramp, k growing by e every STIFFNESS_RAMP_S simulated
 # seconds: raising k at once releases the compression stored at the old k as a splash. The
@@ -135,6 +136,7 @@ class Solver:
                 f"{self.scene.max_particles}")
         self.n = 0
         self._capacity = 0
+        self._kappa_dt = 1.0  # s: the Δt of the DFSPH warm-start sums (zero until a first step)
         self._stride = self._initial_slots  # neighbour-list slots per particle; grows when one is full
         self._next_id = 0
         self._ensure_capacity(len(points))
@@ -562,7 +564,7 @@ class Solver:
             raise ValueError(f"time step must be finite, got {dt}")
         if dt <= 0.0:
             raise ValueError(f"time step must be positive, got {dt:g} s")
-        if dt > largest:
+        if dt > largest * (1.0 + STEP_ROUNDING):
             raise ValueError(f"time step {dt:g} s is above the scene's largest, time_step.dt = {largest:g} s")
         return dt
 
@@ -613,8 +615,10 @@ class Solver:
         return None
 
     def advance(self, duration, deadline=None):
-        """Advance by ``duration`` simulated seconds in as many steps as Δt needs (the last
-        one shortened to land exactly); returns the number of steps.
+        """Advance by ``duration`` simulated seconds in as many steps as Δt needs, the last two
+        sharing the time left evenly, so that it lands exactly without a sliver of a step
+        (DFSPH corrects a compression δ within one step, at a speed ~ δ h / Δt: a 10⁻⁵ s
+        landing step threw particles at 20–57 m/s); returns the number of steps.
 
         ``deadline`` (a ``time.perf_counter()`` value) stops early, after at least one
         step, once the next step would likely end after it (it would take as long as the
@@ -627,7 +631,9 @@ class Solver:
         substeps = 0
         while self.time < end - 1e-12:
             t0 = time.perf_counter()
-            self.step(min(self._next_dt(), end - self.time))
+            left, stable = end - self.time, self._next_dt()
+            # the last two steps share what is left (up to 10⁻⁶ over the stable Δt rather than a sliver)
+            self.step(stable if left > 2.0 * stable else left / max(1, math.ceil(left / stable - STEP_ROUNDING)))
             substeps += 1
             now = time.perf_counter()
             if deadline is not None and now + (now - t0) > deadline:
