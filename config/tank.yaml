@@ -19,3 +19,4 @@
     rerun: "off"               # off, a path ending in .rrd, serve, or a viewer address
     rerun_decimation: 2        # log every k-th cloud to Rerun
     rerun_colour_field: speed  # speed, density or pressure
+    rerun_segment_s: 600.0     # wall s per .rrd segment (tank.rrd, tank.001.rrd, ...); 0 = one file
