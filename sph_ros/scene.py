@@ -49,7 +49,7 @@ SCHEMA = {
     "kernel": str,
     "walls": str,
     "dfsph": {"density_error_target": float, "divergence_error_target": float, "min_iterations": int,
-              "max_iterations": int},
+              "divergence_min_iterations": int, "max_iterations": int},
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
 
@@ -218,9 +218,10 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
         raise SceneError(f"{source}: density: continuity is WCSPH's; DFSPH sums density and solves for it")
     df = DfsphSettings(**data.get("dfsph", {}))
     if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
-            and 1 <= df.min_iterations <= df.max_iterations <= 1000):
+            and 1 <= df.min_iterations <= df.max_iterations <= 1000
+            and 1 <= df.divergence_min_iterations <= df.max_iterations):
         raise SceneError(f"{source}: dfsph needs 0 < density_error_target, divergence_error_target < 0.1 and "
-                         f"1 ≤ min_iterations ≤ max_iterations ≤ 1000")
+                         f"1 ≤ min_iterations, divergence_min_iterations ≤ max_iterations ≤ 1000")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),

@@ -53,8 +53,8 @@ def test_pressure_kick_is_pairwise_antisymmetric():
     before = s.velocities.copy()
     fl = s.fluid
     dfsph.pressure_kick(s._position, s._velocity, kappa, s._density, s.n, s._neighbour_list, s.neighbour_slots,
-                        s._neighbour_count, fl.support_radius, fl.particle_mass, s.kernel_sigma, fl.rest_density,
-                        *s.wall_args(), 0.005)
+                        s._neighbour_count, s._gradient_factor, s._wall_gradient, fl.particle_mass,
+                        fl.rest_density, 0.005)
     change = s.velocities - before
     assert np.abs(change).max() > 1e-3
     assert np.abs(change.sum(0)).max() < 1e-10 * np.abs(change).sum()

@@ -50,56 +50,64 @@ def _separation(position, i, j):
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma,
-                       rest_density, walls, tank, dim, table, inv_step, edges, corners, density, alpha):
-    """ρ_i = Σ_j m W_ij (+ ρ₀ F) and α_i = ρ_i / (|Σ m ∇W|² + Σ |m ∇W|²) (0 for a lone particle)."""
+def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma, rest_density,
+                       walls, tank, dim, table, inv_step, edges, corners, density, alpha, gradient_factor,
+                       wall_gradient):
+    """ρ_i = Σ_j m W_ij (+ ρ₀ F) and α_i = ρ_i / (|Σ m ∇W|² + Σ |m ∇W|²) (0 for a lone particle).
+
+    Also keeps what both solves read at these positions, so that their iterations evaluate
+    no kernel: g_ij with ∇W_ij = g_ij (x_i − x_j), in the neighbour list's slots, and the
+    walls' ∇F_i (1/m)."""
     for i in prange(n):
         base = i * stride
+        count = neighbour_count[i]
         rho = gx = gy = gz = squares = 0.0
-        for c in range(neighbour_count[i]):
+        for c in range(count):
             j = neighbour_list[base + c]
             dx, dy, dz, r2 = _separation(position, i, j)
             r = math.sqrt(r2)
             rho += mass * cubic(r, h, sigma)
-            g = mass * cubic_gradient_factor(r, h, sigma)
+            factor = cubic_gradient_factor(r, h, sigma)
+            gradient_factor[base + c] = factor
+            g = mass * factor
             gx += g * dx
             gy += g * dy
             gz += g * dz
             squares += g * g * r * r
+        wx = wy = wz = 0.0
         if walls:
             f, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
             rho += rest_density * f
             gx += rest_density * wx
             gy += rest_density * wy
             gz += rest_density * wz
+        wall_gradient[i, 0], wall_gradient[i, 1], wall_gradient[i, 2] = wx, wy, wz
         density[i] = rho
         denominator = gx * gx + gy * gy + gz * gz + squares
         alpha[i] = rho / denominator if denominator > 0.0 else 0.0
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count, h, mass, sigma,
-                 rest_density, walls, tank, dim, table, inv_step, edges, corners, rate):
+def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count, gradient_factor, wall_gradient,
+                 mass, rest_density, rate):
     """Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + ρ₀ v_i·∇F (the walls at rest), kg/m³/s."""
     for i in prange(n):
         base = i * stride
         total = 0.0
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
-            dx, dy, dz, r2 = _separation(position, i, j)
-            g = cubic_gradient_factor(math.sqrt(r2), h, sigma)
-            total += g * ((velocity[i, 0] - velocity[j, 0]) * dx + (velocity[i, 1] - velocity[j, 1]) * dy
-                          + (velocity[i, 2] - velocity[j, 2]) * dz)
-        total *= mass
-        if walls:
-            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
-            total += rest_density * (velocity[i, 0] * wx + velocity[i, 1] * wy + velocity[i, 2] * wz)
-        rate[i] = total
+            dx, dy, dz, _ = _separation(position, i, j)
+            total += gradient_factor[base + c] * ((velocity[i, 0] - velocity[j, 0]) * dx
+                                                  + (velocity[i, 1] - velocity[j, 1]) * dy
+                                                  + (velocity[i, 2] - velocity[j, 2]) * dz)
+        rate[i] = mass * total + rest_density * (velocity[i, 0] * wall_gradient[i, 0]
+                                                 + velocity[i, 1] * wall_gradient[i, 1]
+                                                 + velocity[i, 2] * wall_gradient[i, 2])
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride, neighbour_count, h, mass,
-                  sigma, rest_density, walls, tank, dim, table, inv_step, edges, corners, dt):
+def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride, neighbour_count, gradient_factor,
+                  wall_gradient, mass, rest_density, dt):
     """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads κ, writes v_i)."""
     for i in prange(n):
         base = i * stride
@@ -107,19 +115,14 @@ def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride,
         ax = ay = az = 0.0
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
-            dx, dy, dz, r2 = _separation(position, i, j)
-            g = mass * (ki + kappa[j] / density[j]) * cubic_gradient_factor(math.sqrt(r2), h, sigma)
-            ax += g * dx
-            ay += g * dy
-            az += g * dz
-        if walls:
-            _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
-            ax += ki * rest_density * wx
-            ay += ki * rest_density * wy
-            az += ki * rest_density * wz
-        velocity[i, 0] -= dt * ax
-        velocity[i, 1] -= dt * ay
-        velocity[i, 2] -= dt * az
+            g = (ki + kappa[j] / density[j]) * gradient_factor[base + c]
+            ax += g * (position[i, 0] - position[j, 0])
+            ay += g * (position[i, 1] - position[j, 1])
+            az += g * (position[i, 2] - position[j, 2])
+        wall = ki * rest_density
+        velocity[i, 0] -= dt * (mass * ax + wall * wall_gradient[i, 0])
+        velocity[i, 1] -= dt * (mass * ay + wall * wall_gradient[i, 1])
+        velocity[i, 2] -= dt * (mass * az + wall * wall_gradient[i, 2])
 
 
 # the divergence solve leaves out particles with fewer neighbours than this (3D, 2D): at the
@@ -147,7 +150,8 @@ def stiffness(density, rate, alpha, n, dt, rest_density, divergence, neighbour_c
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def nonpressure_accelerations(position, velocity, density, n, neighbour_list, stride, neighbour_count, h, mass,
                               sigma, kinematic_viscosity, surface_tension, threshold, use_viscosity,
-                              use_surface_tension, walls, tank, dim, table, inv_step, edges, corners, forcing, accel):
+                              use_surface_tension, walls, tank, dim, table, inv_step, edges, corners, wall_gradient,
+                              forcing, accel):
     """Viscosity (Monaghan/Morris), colour-field surface tension, gravity and forcing, m/s²."""
     eps = 0.01 * h * h
     for i in prange(n):
@@ -184,10 +188,9 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
             az += k * vz
         if use_surface_tension:
             if walls:  # the walls are water for the colour field: no surface along them
-                _, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
-                cx += wx
-                cy += wy
-                cz += wz
+                cx += wall_gradient[i, 0]
+                cy += wall_gradient[i, 1]
+                cz += wall_gradient[i, 2]
                 lap += wall_laplacian(position, i, tank, dim, table, inv_step)
             sx, sy, sz = surface_tension_acceleration(surface_tension, threshold, cx, cy, cz, lap, density[i])
             ax += sx
@@ -210,19 +213,20 @@ def _solve(s, dt, kappa_sum, divergence):
     step, which threw particles at the dam-break front to 57 m/s."""
     n, fl, settings = s.n, s.fluid, s.scene.dfsph
     target = settings.divergence_error_target if divergence else settings.density_error_target
-    kernel = (s._neighbour_list, s._stride, s._neighbour_count, fl.support_radius, fl.particle_mass,
-              s.kernel_sigma, fl.rest_density, *s.wall_args())
+    least = settings.divergence_min_iterations if divergence else settings.min_iterations
+    pairs = (s._neighbour_list, s._stride, s._neighbour_count, s._gradient_factor, s._wall_gradient,
+             fl.particle_mass, fl.rest_density)
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
     kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
-    pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *kernel, dt)
+    pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *pairs, dt)
     iteration = 0
     while True:
-        density_rate(s._position, s._velocity, n, *kernel, s._scratch1)
+        density_rate(s._position, s._velocity, n, *pairs, s._scratch1)
         error = stiffness(s._density, s._scratch1, s._alpha, n, dt, fl.rest_density, divergence,
                           s._neighbour_count, SURFACE_NEIGHBOURS[s.dim], kappa)
-        if (iteration >= settings.min_iterations and error < target) or iteration >= settings.max_iterations:
+        if (iteration >= least and error < target) or iteration >= settings.max_iterations:
             return iteration, error
-        pressure_kick(s._position, s._velocity, kappa, s._density, n, *kernel, dt)
+        pressure_kick(s._position, s._velocity, kappa, s._density, n, *pairs, dt)
         kappa_sum[:n] += kappa[:n]
         iteration += 1
 
@@ -260,4 +264,5 @@ def nonpressure_pass(s, out):
     nonpressure_accelerations(s._position, s._velocity, s._density, s.n, s._neighbour_list, s._stride,
                               s._neighbour_count, fl.support_radius, fl.particle_mass, s.kernel_sigma,
                               fl.viscosity / fl.rest_density, fl.surface_tension, fl.surface_threshold,
-                              s.uses_viscosity, s.uses_surface_tension, *s.wall_args(), s.forcing_vector(), out)
+                              s.uses_viscosity, s.uses_surface_tension, *s.wall_args(), s._wall_gradient,
+                              s.forcing_vector(), out)

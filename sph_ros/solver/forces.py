@@ -19,7 +19,7 @@ from numba import njit, prange
 
 from .kernels import (poly6, poly6_gradient_factor, poly6_laplacian, spiky_gradient_factor,
                       viscosity_laplacian)
-from .neighbours import axis_window, particle_cell, row_range
+from .neighbours import gather_neighbours
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # never 'nnan'/'ninf': NaN must stay detectable
 
@@ -51,24 +51,13 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
 
     Also stores p_i/ρ_i² and m/ρ_i (what the force pass needs of each neighbour)
     and the neighbours found: row i's first ``neighbour_count[i]`` entries of
-    ``neighbour_list[i*stride:]`` (i itself included). The append writes every
-    candidate, so the last slot is scratch: a count of ``stride`` or more means the
-    list overflowed; the caller then grows it and calls again."""
+    ``neighbour_list[i*stride:]`` (i itself included; ``gather_neighbours``: a count of
+    ``stride`` or more means the list overflowed; the caller then grows it and calls again)."""
     h2 = h * h
     for i in prange(n):
-        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
-        xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
-        count = 0
         base = i * stride
-        for z in range(*axis_window(cz, nz, reach)):
-            for y in range(*axis_window(cy, ny, reach)):
-                lo, hi = row_range(cell_start, cx, y, z, nx, ny, reach)
-                for j in range(lo, hi):
-                    # branch-free append: every candidate is written, only a hit advances
-                    # the count (a branch here mispredicts on most hits and costs 1.4×)
-                    dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
-                    neighbour_list[base + min(count, stride - 1)] = j
-                    count += (dx * dx + dy * dy + dz * dz) < h2
+        count = gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2, neighbour_list,
+                                  base, stride)
         if continuity_dt < 0.0:
             density[i] = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base,
                                                           min(count, stride), h2)

@@ -115,6 +115,34 @@ def axis_window(c, n, reach):
     return max(c - reach, 0), min(c + reach + 1, n)
 
 
+@njit(inline="always", cache=True)
+def gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2, neighbour_list, base, stride):
+    """The particles closer than h to i (i included) into ``neighbour_list[base:]``; returns
+    their count. Every candidate is written and only a hit advances the count (a branch here
+    mispredicts on most hits and costs 1.4×), so the last slot is scratch: a count of
+    ``stride`` or more means the list overflowed and must grow."""
+    cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
+    xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
+    count = 0
+    for z in range(*axis_window(cz, nz, reach)):
+        for y in range(*axis_window(cy, ny, reach)):
+            lo, hi = row_range(cell_start, cx, y, z, nx, ny, reach)
+            for j in range(lo, hi):
+                dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+                neighbour_list[base + min(count, stride - 1)] = j
+                count += (dx * dx + dy * dy + dz * dz) < h2
+    return count
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def build_lists(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, neighbour_list, stride, neighbour_count):
+    """Every particle's neighbour list (``gather_neighbours``), for passes that sum over it."""
+    h2 = h * h
+    for i in prange(n):
+        neighbour_count[i] = gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2,
+                                               neighbour_list, i * stride, stride)
+
+
 def grid_neighbour_pairs(position, grid, h):
     """Set of pairs (i, j), i < j, closer than h, found with the grid (for tests and tools).
 

@@ -37,12 +37,14 @@ class DfsphSettings:
     """Divergence-free SPH (Bender & Koschier 2015, 2017): the constant-density solve stops
     once the mean predicted compression mean(max(ρ* − ρ₀, 0))/ρ₀ is below
     ``density_error_target``, the divergence-free solve once mean(max(Dρ/Dt, 0)) Δt/ρ₀ is
-    below ``divergence_error_target`` (the 2017 paper's 0.1 %), each after at least
-    ``min_iterations`` and at most ``max_iterations``."""
+    below ``divergence_error_target`` (the 2017 paper's 0.1 %), each after at most
+    ``max_iterations``; the density solve after at least ``min_iterations``, the divergence
+    solve after ``divergence_min_iterations`` (SPlisHSPlasH's DFSPH: 2 and 1)."""
 
     density_error_target: float = 0.0005
     divergence_error_target: float = 0.001
     min_iterations: int = 2
+    divergence_min_iterations: int = 1
     max_iterations: int = 100
 
 

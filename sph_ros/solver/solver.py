@@ -137,6 +137,7 @@ class Solver:
         self.n = 0
         self._capacity = 0
         self._kappa_dt = 1.0  # s: the Δt of the DFSPH warm-start sums (zero until a first step)
+        self._gradient_factor = np.zeros(0)  # DFSPH's g_ij per list slot (dfsph.density_and_factor)
         self._stride = self._initial_slots  # neighbour-list slots per particle; grows when one is full
         self._next_id = 0
         self._ensure_capacity(len(points))
@@ -173,7 +174,7 @@ class Solver:
         old = self.__dict__
         for name in ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
                      "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
-                     "_drift_velocity"):
+                     "_drift_velocity", "_wall_gradient"):
             setattr(self, name, grown(old.get(name), (cap, 3)))
         for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
                      "_kappa_density", "_kappa_divergence",
@@ -465,32 +466,34 @@ class Solver:
             setattr(self, scratch, source)
         t1 = time.perf_counter()
         fl, kc = self.fluid, kernel_constants(self.dim, self.fluid.support_radius)
-        cubic_spline = self.scene.kernel == "cubic_spline"
-        if cubic_spline:  # the list pass only; DFSPH sums density and α below
-            continuity_dt = 0.0
-        elif not self.continuity_density:
+        if not self.continuity_density:
             continuity_dt = -1.0
         # continuity density re-initialised where the neighbourhood is full (the kernel sum
         # there reaches REINIT_FULL ρ₀): the free surface keeps its evolved ρ, which a short
         # kernel sum would take pressure from (the dam-break front fell behind, RMS 0.10 → 0.32)
         reinit = REINIT_FULL * fl.rest_density if continuity_dt > 0.0 and self._density_reinit_due() else np.inf
         while True:
-            forces.density_pressure(self._position, n, self._cell_start, *grid.args(),
-                                    fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
-                                    fl.rest_density, fl.stiffness, self.pressure_floor, continuity_dt, reinit,
-                                    self._drift_velocity,
-                                    self._density, self._pressure, self._pressure_term,
-                                    self._volume, self._neighbour_list, self._stride,
-                                    self._neighbour_count)
+            if self.scene.kernel == "cubic_spline":  # DFSPH: the lists here, ρ and α below
+                neighbours.build_lists(self._position, n, self._cell_start, *grid.args(), fl.support_radius,
+                                       self._neighbour_list, self._stride, self._neighbour_count)
+            else:
+                forces.density_pressure(self._position, n, self._cell_start, *grid.args(),
+                                        fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
+                                        fl.rest_density, fl.stiffness, self.pressure_floor, continuity_dt, reinit,
+                                        self._drift_velocity, self._density, self._pressure, self._pressure_term,
+                                        self._volume, self._neighbour_list, self._stride, self._neighbour_count)
             most = int(self._neighbour_count[:n].max()) if n else 0
             if most < self._stride:  # the last slot is the append's scratch: a full list overflowed
                 break
             self._stride = int(most * 1.25) + 2  # grow the lists and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
-        if cubic_spline:
+        if self.scene.kernel == "cubic_spline":
+            if self._gradient_factor.size != self._neighbour_list.size:
+                self._gradient_factor = np.zeros(self._neighbour_list.size)
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
                                      fl.support_radius, fl.particle_mass, self.kernel_sigma, fl.rest_density,
-                                     *self.wall_args(), self._density, self._alpha)
+                                     *self.wall_args(), self._density, self._alpha, self._gradient_factor,
+                                     self._wall_gradient)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
 
