@@ -16,12 +16,20 @@ import pytest
 from rosgraph import executable
 
 CONTINUITY = "WCSPH k=30 adaptive continuity ρ"
+WATER = "DFSPH water"
 TOLERANCE = {("hydrostatic_3d", "WCSPH k=200 adaptive"): 0.10,
              ("dam_break_2d", "WCSPH k=30 adaptive"): 0.7,
              ("dam_break_2d", CONTINUITY): 0.25,
              ("dam_break_3d", "WCSPH k=30 adaptive"): 0.6,
              ("dam_break_3d", CONTINUITY): 0.35,
-             ("sloshing_2d", CONTINUITY): 0.08}
+             ("sloshing_2d", CONTINUITY): 0.08,
+             # the water model (DFSPH, cubic spline, walls in the sums), quick runs 2026-12-14:
+             # profile 0.020 and 0.045 (after 1.5 s the layer still sways), fronts 0.16 (2D)
+             # and 0.30 (3D), period 2.3 %
+             ("hydrostatic_3d", WATER): 0.08,
+             ("dam_break_2d", WATER): 0.3,
+             ("dam_break_3d", WATER): 0.5,
+             ("sloshing_2d", WATER): 0.06}
 
 
 @pytest.fixture(scope="module")

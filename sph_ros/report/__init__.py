@@ -65,7 +65,8 @@ def main(argv=None):
                 "sloshing_2d": sweep(args.quick, stiffness=(3.0, 30.0, 300.0))}
     if args.quick:  # 3D dam break: model.md's k = 30 and the continuity density only
         settings["dam_break_3d"] = [r for r in settings["dam_break_3d"]
-                                    if r.label in ("WCSPH k=30 adaptive", f"WCSPH k=30 adaptive {CONSERVATIVE_LABEL}")]
+                                    if r.label in ("WCSPH k=30 adaptive", f"WCSPH k=30 adaptive {CONSERVATIVE_LABEL}",
+                                                   "DFSPH water")]
     cases = stability_cases(args.quick)
     progress = Progress(sum(len(v) for v in settings.values()) + len(cases) + 1)
     accuracy = {}

@@ -10,10 +10,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from .. import metrics
 from ..bench import force_pass_costs
-from ..scene import load_scene
+from ..scene import load_scene, scene_directory
 from ..solver import Solver
 
 DATA = Path(__file__).resolve().parent.parent / "data" / "martin_moyce_1952_n2_2.csv"
@@ -27,6 +28,15 @@ def martin_moyce():
     return data[:, 0], data[:, 1]
 
 
+def water_overrides():
+    """The water model (``config/scenes/defaults_water.yaml``: DFSPH, cubic spline, walls in
+    the sums) as overrides of a thesis scene; its support radius is set per scene."""
+    data = yaml.safe_load((scene_directory() / "defaults_water.yaml").read_text())
+    data = {k: v for k, v in data.items() if k not in ("extends", "description")}
+    data["fluid"] = {k: v for k, v in data.get("fluid", {}).items() if k != "support_radius"}
+    return data
+
+
 @dataclass
 class Setting:
     """One point of a sweep: a label and scene overrides."""
@@ -34,9 +44,13 @@ class Setting:
     label: str
     overrides: dict
     resolution: float = 1.0   # particle spacing relative to the scene's
+    water: bool = False       # the water model: h = 2 rest spacings of the scene's particle mass
 
     def scene(self, name):
         over = json.loads(json.dumps(self.overrides))
+        if self.water:
+            base = load_scene(name)
+            over.setdefault("fluid", {})["support_radius"] = 2.0 * base.fluid.rest_spacing(base.dim)
         if self.resolution != 1.0:  # finer or coarser: m ∝ s^dim, h ∝ s (same neighbours)
             base = load_scene(name, over)
             fluid = over.setdefault("fluid", {})
@@ -60,6 +74,7 @@ def sweep(quick, with_pcisph=True, stiffness=(3.0, 30.0, 300.0)):
                                                                    "time_step": {"cfl_factor": 0.2}}))
         for r in (1.25, 0.8):
             out.append(Setting(f"WCSPH k={ks[-1]:g} spacing×{r:g}", {"fluid": {"stiffness": ks[-1]}}, r))
+    out.append(Setting("DFSPH water", water_overrides(), water=True))
     if with_pcisph:
         pcisph = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
         out.append(Setting("PCISPH 1%", pcisph))
