@@ -95,6 +95,44 @@ def stability_cases(quick):
     cases.append(StabilityCase(f"{long_run:g} s with alternating pushes, k=30, {CONSERVATIVE_LABEL}", "dam_break_2d",
                                {**CONSERVATIVE, "fluid": {"stiffness": 30.0}}, long_run, True, forced=True,
                                during=sloshing_forcing))
+    return cases + water_stability_cases(quick, sloshing_forcing)
+
+
+def water_stability_cases(quick, sloshing_forcing):
+    """The same trials for the water model (DFSPH, cubic spline, walls in the sums) on the 2D
+    water dam break: all promised."""
+    water, short = "dam_break_2d_water", 0.5 if quick else 2.0
+    cases = [StabilityCase("DFSPH water dam break", water, {}, short, True)]
+    cases += [StabilityCase(f"DFSPH μ={mu:g} Pa·s (100×)", water, {"fluid": {"viscosity": mu}}, short, True)
+              for mu in (1.0,)]
+    # energy not judged: at 100× the block pulls itself round and the surface energy it gives up
+    # (not in the kinetic + potential total) shows as a gain (+15 % in 0.5 s)
+    cases.append(StabilityCase("DFSPH σ=7.28 N/m (100×; surface energy not counted)", water,
+                               {"fluid": {"surface_tension": 7.28}}, short, True, forced=True))
+    cases += [StabilityCase(f"DFSPH restitution {c:g}", water, {"fluid": {"restitution": c}}, short, True)
+              for c in (0.0, 0.5, 1.0)]
+    cases.append(StabilityCase("DFSPH block dropped from 2× its height", water,
+                               {"fluid_blocks": [{"min": [0.6, 0.4], "max": [1.0, 0.8]}]}, short, True))
+
+    def hard_push(s):
+        s.set_body_acceleration((1000.0, 0.0, 0.0) if s.time < 0.1 else (0.0, 0.0, 0.0))
+    cases.append(StabilityCase("DFSPH push 1000 m/s² for 0.1 s", water, {}, short, True, forced=True,
+                               during=hard_push))
+    drops = 500 if quick else 5000
+    rng = np.random.default_rng(11)
+
+    def droplets(s):
+        for _ in range(drops // 20):  # the solver refuses those that would land on water
+            try:
+                s.add_droplet((rng.uniform(0.1, s.scene.tank_size[0] - 0.1), 0.0, s.scene.tank_size[2] - 0.06),
+                              0.03)
+            except ValueError:
+                pass
+    cases.append(StabilityCase(f"DFSPH {drops} droplets", water, {"max_particles": 20000}, short, True,
+                               forced=True, during=droplets))
+    long_run = 10.0 if quick else 600.0
+    cases.append(StabilityCase(f"DFSPH {long_run:g} s with alternating pushes", water, {}, long_run, True,
+                               forced=True, during=sloshing_forcing))
     return cases
 
 
