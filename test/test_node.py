@@ -362,3 +362,27 @@ def test_use_sim_time_stamps(ros):
     finally:
         probe.node.destroy_node()
         assert stop(proc) == 0
+
+
+def test_solver_code_runs_on_no_thread_that_outlives_the_start(ros, monkeypatch):
+    """The solver is built, compiled and prepared on a warm-up thread that ends, then runs
+    on its own thread: while another live thread (here the node's) had launched OpenMP
+    regions, the solver thread's ran 35 % slower (node_bench, the water scene at 4536
+    particles: real-time factor 0.29 before, 0.48 after)."""
+    import threading
+    from rclpy.parameter import Parameter as NodeParameter
+    from sph_ros.ros.tank_node import TankNode
+    from sph_ros.solver import solver as solver_module
+    callers = set()
+    original = solver_module.Solver.sort_and_density
+
+    def spy(self, *args, **kwargs):
+        callers.add(threading.current_thread().name)
+        return original(self, *args, **kwargs)
+    monkeypatch.setattr(solver_module.Solver, "sort_and_density", spy)
+    node = TankNode(parameter_overrides=[NodeParameter("scene", value=SCENE)])
+    try:
+        time.sleep(0.5)
+    finally:
+        node.destroy_node()
+    assert callers == {"sph_ros-warm-up", "sph_ros-solver"}

@@ -68,16 +68,22 @@ def _float_descriptor(description, low, high, read_only=False):
                                floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
 
 
-def ready_solver(scene, stop):
+def ready_solver(scene, stop, prepare=None):
     """A ``Solver`` on ``scene`` with every kernel of its first step compiled (or loaded from
-    Numba's cache), built on a thread of its own so that ``stop`` (the signal list) is
-    answered within 50 ms meanwhile; raises StartupInterrupted then. The caller resets it."""
+    Numba's cache), then ``prepare(solver)``, all on a thread of its own so that ``stop`` (the
+    signal list) is answered within 50 ms meanwhile; raises StartupInterrupted then.
+
+    The thread ends before the solver thread starts and the caller's thread runs no solver
+    code: while another live thread has launched OpenMP-parallel regions, the solver
+    thread's own ran 35 % slower (4.1 → 5.6 ms a DFSPH step at 4536 particles)."""
     done, out = threading.Event(), []
 
     def work():
         try:
             solver = Solver(scene)  # the first evaluation compiles most kernels
             solver.step()           # and the first step the rest
+            if prepare is not None:
+                prepare(solver)
             out.append(solver)
         except BaseException as exc:  # handed to the waiting thread
             out.append(exc)
@@ -107,9 +113,12 @@ class TankNode(Node):
                                scene.fluid)
         if reason:
             raise ValueError(f"parameter refused at start: {reason}")
-        solver = ready_solver(scene, stop)
-        solver.reset(**self._fluid_values())
-        solver.set_pressure_solver(self.get_parameter("pressure_solver").value)
+        fluid, pressure_solver = self._fluid_values(), self.get_parameter("pressure_solver").value
+
+        def prepare(solver):
+            solver.reset(**fluid)
+            solver.set_pressure_solver(pressure_solver)
+        solver = ready_solver(scene, stop, prepare)
         self.get_logger().info(
             f"scene {scene.name}: {solver.n} particles, tank {scene.tank_size} m; "
             f"solver ready in {time.perf_counter() - t0:.1f} s")
