@@ -47,6 +47,7 @@ class Snapshot:
     divergence_iterations: int = 0   # DFSPH divergence-solve iterations, last step
     density_solve_error: float = 0.0  # PCISPH max / DFSPH mean predicted compression after them
     divergence_error: float = 0.0     # DFSPH mean Dρ/Dt Δt/ρ₀ after its solve
+    max_compression: float = 0.0      # max ρ/ρ₀ − 1 (what a live switch to PCISPH would meet)
 
     @classmethod
     def of(cls, solver, serial):
@@ -55,7 +56,8 @@ class Snapshot:
                    solver.pressures.copy(), solver.time, time.time(), serial, solver.last_dt,
                    solver.retries, solver.dt_floor_hits, solver.pressure_solver, solver.fluid,
                    solver.kinetic_energy(), worst, mean, solver.last_iterations,
-                   solver.last_divergence_iterations, solver.last_compression, solver.last_divergence_error)
+                   solver.last_divergence_iterations, solver.last_compression, solver.last_divergence_error,
+                   solver.max_compression())
 
 
 class Request:

@@ -229,10 +229,17 @@ def test_pressure_solver_switches_live_and_reset_keeps_it(tank):
     proc, probe = tank
     refused = probe.set_many([string_parameter("pressure_solver", "sph")])
     assert not refused.successful and "pressure_solver must be one of" in refused.reason
-    assert probe.set_many([string_parameter("pressure_solver", "pcisph")]).successful
-    # PCISPH from WCSPH's compressed layer may blow up: the node then pauses and says so;
-    # a reset (which keeps pressure_solver) starts it again from rest, under PCISPH
+    # the calm layer at k = 3 stands ~40 % compressed: PCISPH would remove that in one step
+    refused = probe.set_many([string_parameter("pressure_solver", "pcisph")])
+    assert not refused.successful and "cannot take over this state live" in refused.reason
+    assert wait_for_diagnostic(probe, "pressure_solver", "wcsph")
+    # from rest (paused, then reset) the layer is not compressed: PCISPH takes it over
+    probe.pause(True)
     assert call(probe.node, probe.reset_client, Trigger.Request()).success
+    assert probe.set_many([string_parameter("pressure_solver", "pcisph")]).successful
+    probe.pause(False)
+    assert wait_for_diagnostic(probe, "pressure_solver", "pcisph")
+    assert call(probe.node, probe.reset_client, Trigger.Request()).success  # keeps pcisph
     assert wait_for_diagnostic(probe, "pressure_solver", "pcisph")
     p, _ = probe.next_cloud()
     assert np.isfinite(p).all()

@@ -57,10 +57,28 @@ def test_delta_scales_as_rest_density_over_mass_squared():
 
 
 def test_switching_solvers_live():
-    s = load_solver("dam_break_3d")
-    s.advance(0.01)
+    s = load_solver("hydrostatic_3d")  # k = 200: compressed ~1 %, which PCISPH takes over
+    s.advance(0.5)
     s.set_pressure_solver("pcisph")
     s.advance(0.02)
     assert s.last_iterations >= 3 and np.isfinite(s.positions).all()
     with pytest.raises(ValueError, match="pressure solver"):
         s.set_pressure_solver("sph")
+
+
+def test_a_live_switch_to_pcisph_is_refused_on_a_compressed_state():
+    """PCISPH removes the compression it meets within one step: from WCSPH's settled
+    k = 30 dam break (9.5 %) that threw particles at 10⁵ m/s, so above 5 × its 1 % target
+    the switch is refused with the reason and nothing changes; a stiff layer (k = 200,
+    1.2 %) is taken over and runs on."""
+    soft = load_solver("hydrostatic_3d", {"fluid": {"stiffness": 30.0}})
+    soft.advance(0.5)
+    assert soft.max_compression() > 0.05
+    with pytest.raises(ValueError, match="cannot take over this state live"):
+        soft.set_pressure_solver("pcisph")
+    assert soft.pressure_solver == "wcsph"
+    stiff = load_solver("hydrostatic_3d")
+    stiff.advance(1.0)
+    stiff.set_pressure_solver("pcisph")
+    stiff.advance(1.0)
+    assert stiff.retries == 0 and np.isfinite(stiff.positions).all()

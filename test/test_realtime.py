@@ -28,6 +28,9 @@ class SlowSolver:
     def density_error(self):
         return 0.0, 0.0
 
+    def max_compression(self):
+        return 0.0
+
     def advance(self, duration, deadline=None):
         self.calls.append(threading.current_thread().name)
         time.sleep(self.cost)

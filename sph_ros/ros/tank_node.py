@@ -44,9 +44,9 @@ from visualization_msgs.msg import Marker
 
 from ..realtime import RealtimeLoop
 from ..recording.bag import Qos
-from ..scene import PRESSURE_SOLVERS, SOLVERS_OF_KERNEL, load_scene
+from ..scene import PRESSURE_SOLVERS, load_scene
 from ..solver import FLUID_PARAMETERS, Solver
-from ..solver.solver import check_fluid_change
+from ..solver.solver import check_fluid_change, check_pressure_solver
 from . import messages
 from .recorder import Recorder
 
@@ -110,7 +110,7 @@ class TankNode(Node):
         scene = self._declare_parameters()
         self.scene = scene
         reason = self._refusal({name: self.get_parameter(name).value for name in self._checked_names()},
-                               scene.fluid)
+                               scene.fluid, (scene.pressure_solver, 0.0))  # at start: at rest
         if reason:
             raise ValueError(f"parameter refused at start: {reason}")
         fluid, pressure_solver = self._fluid_values(), self.get_parameter("pressure_solver").value
@@ -271,16 +271,18 @@ class TankNode(Node):
     def _fluid_values(self):
         return {name: self.get_parameter(name).value for name in LIVE_FLUID}
 
-    def _refusal(self, values, fluid):
-        """Why the parameter ``values`` (name → value) cannot be taken with ``fluid`` in force,
-        or None. Checks only: nothing is applied."""
+    def _refusal(self, values, fluid, state):
+        """Why the parameter ``values`` (name → value) cannot be taken with ``fluid`` in force
+        and ``state`` = (pressure solver, max ρ/ρ₀ − 1) of the running simulation, or None.
+        Checks only: nothing is applied."""
         for name, value in values.items():
             if name in CHOICES and value not in CHOICES[name]:
                 return f"{name} must be one of {', '.join(CHOICES[name])}, got {value!r}"
-            runs = SOLVERS_OF_KERNEL[self.scene.kernel]
-            if name == "pressure_solver" and value not in runs:
-                return (f"scene {self.scene.name} uses kernel {self.scene.kernel}, which runs "
-                        f"{', '.join(runs)}, not {value}")
+            if name == "pressure_solver":
+                try:
+                    check_pressure_solver(self.scene, state[0], value, state[1])
+                except ValueError as exc:
+                    return str(exc)
             if name == "point_fields":
                 try:
                     messages.check_point_fields([f for f in value if f])
@@ -303,7 +305,8 @@ class TankNode(Node):
         """Validate the whole set (it is taken or refused as one); ``_after_set_parameters``
         applies it."""
         fluid = self.scene.fluid.updated(**self._fluid_values())
-        reason = self._refusal({p.name: p.value for p in params}, fluid)
+        snap = self.loop.latest
+        reason = self._refusal({p.name: p.value for p in params}, fluid, (snap.pressure_solver, snap.max_compression))
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _after_set_parameters(self, params):

@@ -68,6 +68,29 @@ class Forcing:
     vortex_strength: float = 0.0               # m/s², peak tangential acceleration
 
 
+# the most compression, in multiples of the scene's PCISPH target, that PCISPH takes over from
+# a running WCSPH state: it removes it within one step, and from 9.5 % (the settled default at
+# k = 30) or 79 % (k = 3) that threw particles at 10⁵ m/s; from 1.2 % and 2.8 % it ran on
+PCISPH_TAKEOVER = 5.0
+
+
+def check_pressure_solver(scene, current, target, max_compression):
+    """Raise ValueError with the reason if ``scene``'s state, run by ``current`` with largest
+    compression ``max_compression`` (max ρ/ρ₀ − 1), cannot go on under ``target``. Pure:
+    the node checks a parameter set with it before anything is applied."""
+    if target not in PRESSURE_SOLVERS:
+        raise ValueError(f"pressure solver must be one of {PRESSURE_SOLVERS}, got {target!r}")
+    runs = SOLVERS_OF_KERNEL[scene.kernel]
+    if target not in runs:
+        raise ValueError(f"scene {scene.name} uses kernel {scene.kernel}, which runs "
+                         f"{', '.join(runs)}, not {target}")
+    limit = PCISPH_TAKEOVER * scene.pcisph.density_error_target
+    if target == "pcisph" and current == "wcsph" and max_compression > limit:
+        raise ValueError(f"pcisph cannot take over this state live: WCSPH holds it compressed by "
+                         f"{100 * max_compression:.1f} % (at most {100 * limit:.0f} %), which PCISPH would "
+                         f"remove in one step; start with pressure_solver pcisph, or raise the stiffness first")
+
+
 def check_fluid_change(scene, fluid, changes) -> FluidParameters:
     """The fluid parameters that ``changes`` (live ones, by name) make of ``fluid`` on
     ``scene``, validated against ``FLUID_PARAMETERS`` and the scene's terms (a term it
@@ -309,14 +332,14 @@ class Solver:
             k = min(self.stiffness_target, self.fluid.stiffness * math.exp(dt / STIFFNESS_RAMP_S))
             self.fluid = replace(self.fluid, stiffness=k)
 
+    def max_compression(self):
+        """max ρ/ρ₀ − 1 over the particles (0 with none)."""
+        return float(self._density[:self.n].max()) / self.fluid.rest_density - 1.0 if self.n else 0.0
+
     def set_pressure_solver(self, name):
-        """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps."""
-        if name not in PRESSURE_SOLVERS:
-            raise ValueError(f"pressure solver must be one of {PRESSURE_SOLVERS}, got {name!r}")
-        runs = SOLVERS_OF_KERNEL[self.scene.kernel]
-        if name not in runs:
-            raise ValueError(f"scene {self.scene.name} uses kernel {self.scene.kernel}, which runs "
-                             f"{', '.join(runs)}, not {name}")
+        """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps
+        (``check_pressure_solver`` says what is refused)."""
+        check_pressure_solver(self.scene, self.pressure_solver, name, self.max_compression())
         self.pressure_solver = name
         self.evaluate(0.0)
 
