@@ -95,7 +95,33 @@ def stability_cases(quick):
     cases.append(StabilityCase(f"{long_run:g} s with alternating pushes, k=30, {CONSERVATIVE_LABEL}", "dam_break_2d",
                                {**CONSERVATIVE, "fluid": {"stiffness": 30.0}}, long_run, True, forced=True,
                                during=sloshing_forcing))
+    cases += switch_cases(quick)
     return cases + water_stability_cases(quick, sloshing_forcing)
+
+
+def switch_cases(quick):
+    """Live switches between the solvers that share a kernel, in the middle of a dam break
+    (0.2 s in); a switch the solver refuses (PCISPH onto a state compressed beyond what it
+    takes over) leaves the run as it was, and either way the run must stay sound."""
+    def switch_to(name):
+        def during(s):
+            if s.time >= 0.2 and s.pressure_solver != name and not getattr(s, "_switch_tried", False):
+                s._switch_tried = True
+                try:
+                    s.set_pressure_solver(name)
+                except ValueError:
+                    pass
+        return during
+    duration = 0.6 if quick else 2.0
+    # not promised: the switch is taken and runs, but PCISPH then gains energy in the dam break
+    # as it does from the start (the PCISPH dam break row): +145 % in 0.6 s, +170 % in 2 s
+    return [StabilityCase("live switch WCSPH k=300 → PCISPH at 0.2 s", "dam_break_2d", {"fluid": {"stiffness": 300.0}},
+                          duration, False, during=switch_to("pcisph")),
+            StabilityCase("live switch WCSPH k=3 → PCISPH at 0.2 s (refused: too compressed)", "dam_break_2d", {},
+                          duration, True, during=switch_to("pcisph")),
+            StabilityCase("live switch PCISPH → WCSPH k=30 at 0.2 s", "dam_break_2d",
+                          {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}, "fluid": {"stiffness": 30.0}},
+                          duration, True, during=switch_to("wcsph"))]
 
 
 def water_stability_cases(quick, sloshing_forcing):
