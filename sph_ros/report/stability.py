@@ -104,9 +104,11 @@ def switch_cases(quick):
     (0.2 s in); a switch the solver refuses (PCISPH onto a state compressed beyond what it
     takes over) leaves the run as it was, and either way the run must stay sound."""
     def switch_to(name):
+        tried = []
+
         def during(s):
-            if s.time >= 0.2 and s.pressure_solver != name and not getattr(s, "_switch_tried", False):
-                s._switch_tried = True
+            if s.time >= 0.2 and not tried:
+                tried.append(s.time)
                 try:
                     s.set_pressure_solver(name)
                 except ValueError:
