@@ -129,7 +129,9 @@ def main(argv=None):
         "pressure_iterations_per_step": iterations / args.steps,
         "divergence_iterations_per_step": divergence_iterations / args.steps,
         "force_pass_ms_by_terms": {k: 1e3 * v for k, v in force_pass_costs(solver).items()},
-        "thesis_all_pairs": all_pairs_ratio(args.scene, args.all_pairs_particles),
+        # the thesis's all-pairs loops are model.md's kernels: a like-for-like check only there
+        "thesis_all_pairs": (all_pairs_ratio(args.scene, args.all_pairs_particles)
+                             if solver.scene.kernel == "mueller2003" else None),
         "numba": numba.__version__, "numpy": np.__version__,
     }
     text = json.dumps(result, indent=2)
