@@ -1,6 +1,7 @@
 """Benchmark: run a scene headless and print one JSON object of figures.
 
     python -m sph_ros.bench --scene dam_break_3d --particles 20000 --steps 200
+    python -m sph_ros.bench --scale        # 5k, 20k, 80k, 320k: cost and memory per particle
 
 Besides the run itself it measures, in the same process and on the same state
 (so the ratios hold on a noisy machine):
@@ -12,7 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 
 import numba
@@ -87,6 +92,41 @@ def all_pairs_ratio(scene_name, particles=2000, repeats=3):
             "max_accel_difference_m_s2": float(np.abs(by_id_all - by_id_grid).max())}
 
 
+SCALE_SIZES = (5_000, 20_000, 80_000, 320_000)
+SCALE_STEPS = 20  # the same steps after the same warm-up at every size, so the states compare
+
+
+def scale(args):
+    """The cost per particle-step (flat if the method is O(n)) and the memory per particle
+    at each of SCALE_SIZES, one process per size; prints one JSON object."""
+    rows = []
+    for n in SCALE_SIZES:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.path.join(tmp, "run.json")
+            cmd = [sys.executable, "-m", "sph_ros.bench", "--scene", args.scene, "--particles", str(n),
+                   "--steps", str(SCALE_STEPS), "--warmup", "0.02",
+                   "--all-pairs-particles", "0", "--json", out]
+            if args.threads:
+                cmd += ["--threads", str(args.threads)]
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            with open(out) as f:
+                run = json.load(f)
+        rows.append({"particles": run["particles"],
+                     "us_per_particle_step": 1e6 / run["particle_steps_per_s"],
+                     "neighbour_pairs_per_s": run["neighbour_pairs_per_s"],
+                     "mean_neighbours": run["mean_neighbours"],
+                     "state_bytes_per_particle": run["state_bytes_per_particle"],
+                     "peak_rss_mb": run["peak_rss_mb"],
+                     "peak_rss_bytes_per_particle": run["peak_rss_mb"] * 2 ** 20 / run["particles"]})
+    text = json.dumps({"scene": args.scene, "threads": numba.get_num_threads() if not args.threads else args.threads,
+                       "sizes": rows}, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", default="dam_break_3d", help="scene name or YAML path")
@@ -96,7 +136,11 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
     p.add_argument("--all-pairs-particles", type=int, default=2000)
     p.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    p.add_argument("--scale", action="store_true",
+                   help="one run per size in SCALE_SIZES, each in a process of its own (for its peak memory)")
     args = p.parse_args(argv)
+    if args.scale:
+        return scale(args)
     if args.threads:
         numba.set_num_threads(args.threads)
     t0 = time.perf_counter()
@@ -131,7 +175,11 @@ def main(argv=None):
         "force_pass_ms_by_terms": {k: 1e3 * v for k, v in force_pass_costs(solver).items()},
         # the thesis's all-pairs loops are model.md's kernels: a like-for-like check only there
         "thesis_all_pairs": (all_pairs_ratio(args.scene, args.all_pairs_particles)
-                             if solver.scene.kernel == "mueller2003" else None),
+                             if solver.scene.kernel == "mueller2003" and args.all_pairs_particles else None),
+        # what the solver holds (all its arrays, neighbour lists included) and the process's peak
+        "state_bytes_per_particle": sum(v.nbytes for v in vars(solver).values()
+                                        if isinstance(v, np.ndarray)) / solver.n,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "numba": numba.__version__, "numpy": np.__version__,
     }
     text = json.dumps(result, indent=2)
