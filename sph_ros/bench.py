@@ -118,8 +118,8 @@ def scale(args):
                      "state_bytes_per_particle": run["state_bytes_per_particle"],
                      "peak_rss_mb": run["peak_rss_mb"],
                      "peak_rss_bytes_per_particle": run["peak_rss_mb"] * 2 ** 20 / run["particles"]})
-    text = json.dumps({"scene": args.scene, "threads": numba.get_num_threads() if not args.threads else args.threads,
-                       "sizes": rows}, indent=2)
+    text = json.dumps({"scene": args.scene, "threads": args.threads or numba.get_num_threads(), "sizes": rows},
+                      indent=2)
     print(text)
     if args.json:
         with open(args.json, "w") as f:

@@ -41,11 +41,11 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
                      c_spiky, rest_density, stiffness, pressure_floor, continuity_dt, reinit_density,
                      drift_velocity, density, pressure, pressure_term, volume, neighbour_list, stride,
                      neighbour_count):
-    """ρ_i = Σ_j m W_poly6 (4.17, j = i included) if ``continuity_dt`` < 0, else the
-    continuity equation ρ_i += Δt Σ_j m (u_i − u_j)·∇W_spiky at these positions with the
-    step's ``drift_velocity`` u (Δt = ``continuity_dt``, 0 keeps ρ), never below m W(0), the
-    least a kernel sum can give (a lone particle's), and replaced by the kernel sum where
-    that reaches ``reinit_density`` (a full neighbourhood; +inf: nowhere); then
+    """ρ_i evolved by the continuity equation ρ_i += Δt Σ_j m (u_i − u_j)·∇W_spiky at these
+    positions with the step's ``drift_velocity`` u (Δt = ``continuity_dt``, 0 keeps ρ), never
+    below m W(0), the least a kernel sum can give (a lone particle's); then replaced by the
+    kernel sum Σ_j m W_poly6 (4.17, j = i included) where that reaches ``reinit_density``
+    (−inf: everywhere, summation density; +inf: nowhere); then
     p_i = max(floor, k (ρ_i − ρ₀)) (4.24; ``pressure_floor`` −inf as in model.md, or 0 to
     clamp negative pressure).
 
@@ -54,21 +54,19 @@ def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, 
     ``neighbour_list[i*stride:]`` (i itself included; ``gather_neighbours``: a count of
     ``stride`` or more means the list overflowed; the caller then grows it and calls again)."""
     h2 = h * h
+    least = mass * poly6(0.0, h2, c_poly6)
     for i in prange(n):
         base = i * stride
         count = gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2, neighbour_list,
                                   base, stride)
-        if continuity_dt < 0.0:
-            density[i] = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base,
-                                                          min(count, stride), h2)
-        elif continuity_dt > 0.0:
+        listed = min(count, stride)
+        if continuity_dt > 0.0:
             density[i] = max(density[i] + continuity_dt * _density_rate(
-                position, drift_velocity, i, neighbour_list, base, min(count, stride), h, mass, c_spiky),
-                mass * poly6(0.0, h2, c_poly6))
-            if reinit_density < math.inf:
-                summed = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, min(count, stride), h2)
-                if summed >= reinit_density:
-                    density[i] = summed
+                position, drift_velocity, i, neighbour_list, base, listed, h, mass, c_spiky), least)
+        if reinit_density < math.inf:
+            summed = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, listed, h2)
+            if summed >= reinit_density:
+                density[i] = summed
         _store_pressure(i, density[i], rest_density, stiffness, pressure_floor, mass, pressure,
                         pressure_term, volume)
         neighbour_count[i] = count

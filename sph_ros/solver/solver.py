@@ -489,14 +489,16 @@ class Solver:
             setattr(self, scratch, source)
         t1 = time.perf_counter()
         fl, kc = self.fluid, kernel_constants(self.dim, self.fluid.support_radius)
+        cubic_spline = self.scene.kernel == "cubic_spline"
         if not self.continuity_density:
-            continuity_dt = -1.0
-        # continuity density re-initialised where the neighbourhood is full (the kernel sum
-        # there reaches REINIT_FULL ρ₀): the free surface keeps its evolved ρ, which a short
-        # kernel sum would take pressure from (the dam-break front fell behind, RMS 0.10 → 0.32)
-        reinit = REINIT_FULL * fl.rest_density if continuity_dt > 0.0 and self._density_reinit_due() else np.inf
+            continuity_dt, reinit = 0.0, -np.inf  # summation: the kernel sum everywhere
+        else:
+            # continuity density re-initialised where the neighbourhood is full (the kernel sum
+            # there reaches REINIT_FULL ρ₀): the free surface keeps its evolved ρ, which a short
+            # kernel sum would take pressure from (the dam-break front fell behind, RMS 0.10 → 0.32)
+            reinit = REINIT_FULL * fl.rest_density if continuity_dt > 0.0 and self._density_reinit_due() else np.inf
         while True:
-            if self.scene.kernel == "cubic_spline":  # DFSPH: the lists here, ρ and α below
+            if cubic_spline:  # DFSPH: the lists here, ρ and α below
                 neighbours.build_lists(self._position, n, self._cell_start, *grid.args(), fl.support_radius,
                                        self._neighbour_list, self._stride, self._neighbour_count)
             else:
@@ -510,7 +512,7 @@ class Solver:
                 break
             self._stride = int(most * 1.25) + 2  # grow the lists and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
-        if self.scene.kernel == "cubic_spline":
+        if cubic_spline:
             if self._gradient_factor.size != self._neighbour_list.size:
                 self._gradient_factor = np.zeros(self._neighbour_list.size)
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
