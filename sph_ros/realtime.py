@@ -72,6 +72,9 @@ class Request:
             self._result = self.fn(solver)
         except Exception as exc:  # handed to the waiting caller, who decides
             self._error = exc
+
+    def finish(self):
+        """Release ``wait``."""
         self._done.set()
 
     def wait(self, timeout=None):
@@ -119,7 +122,8 @@ class RealtimeLoop:
 
     def submit(self, fn, changes_state=True):
         """Queue ``fn(solver)`` to run between steps; returns its ``Request``. A request that
-        may change the state (a droplet, a reset) refreshes the snapshot while paused."""
+        may change the state (a droplet, a reset) refreshes the snapshot before its caller
+        hears back, so what the caller checks next (a parameter set) sees the new state."""
         request = Request(fn, changes_state)
         self._requests.put(request)
         return request
@@ -141,22 +145,21 @@ class RealtimeLoop:
         return Snapshot.of(self.solver, self._serial)
 
     def _drain(self):
-        changed = False
         while True:
             try:
                 request = self._requests.get_nowait()
             except queue.Empty:
-                return changed
+                return
             request.run(self.solver)
-            changed = changed or request.changes_state
+            if request.changes_state:
+                self.latest = self._snapshot()
+            request.finish()
 
     def _run(self):
         next_tick = time.perf_counter()
         while not self._stop.is_set():
-            changed = self._drain()
+            self._drain()
             if self.paused:
-                if changed:  # a reset or a droplet while paused: show it
-                    self.latest = self._snapshot()
                 self._stop.wait(0.01)
                 next_tick = time.perf_counter()
                 continue

@@ -3,6 +3,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from sph_ros.realtime import RealtimeLoop
 from sph_ros.scene import load_solver
@@ -99,5 +100,22 @@ def test_pause_freezes_the_snapshot():
         assert not wait_until(lambda: loop.latest.serial != frozen.serial, timeout=0.3)
         loop.set_paused(False)
         assert wait_until(lambda: loop.latest.sim_time > frozen.sim_time)
+    finally:
+        loop.stop()
+
+
+@pytest.mark.parametrize("paused", [False, True])
+def test_a_state_change_is_in_the_snapshot_when_its_caller_hears_back(paused):
+    """The node checks a parameter set against the latest snapshot: right after a reset it
+    must see the reset state (it once saw the compressed state before the reset and refused
+    a switch to PCISPH)."""
+    solver = SlowSolver(cost=0.2)  # the next advance's snapshot is 0.2 s away
+    loop = RealtimeLoop(solver, 0.01)
+    loop.start()
+    try:
+        loop.set_paused(paused)
+        loop.submit(lambda s: None, changes_state=False).wait(10)
+        loop.submit(lambda s: setattr(s, "time", 42.0)).wait(10)
+        assert loop.latest.sim_time == 42.0
     finally:
         loop.stop()
