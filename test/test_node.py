@@ -229,7 +229,11 @@ def test_pressure_solver_switches_live_and_reset_keeps_it(tank):
     proc, probe = tank
     refused = probe.set_many([string_parameter("pressure_solver", "sph")])
     assert not refused.successful and "pressure_solver must be one of" in refused.reason
-    # the calm layer at k = 3 stands ~40 % compressed: PCISPH would remove that in one step
+    # the collapsing column at k = 3 is soon tens of % compressed (/diagnostics says how much):
+    # PCISPH would remove that in one step. Right after the fixture's reset it is not yet.
+    end = time.monotonic() + 20
+    while float(diagnostic_values(probe)["max_compression"]) < 0.2:
+        assert time.monotonic() < end, "the dam break never compressed by 20 %"
     refused = probe.set_many([string_parameter("pressure_solver", "pcisph")])
     assert not refused.successful and "cannot take over this state live" in refused.reason
     assert wait_for_diagnostic(probe, "pressure_solver", "wcsph")
