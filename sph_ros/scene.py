@@ -48,7 +48,8 @@ SCHEMA = {
     "negative_pressure": bool,
     "kernel": str,
     "walls": str,
-    "dfsph": {"density_error_target": float, "divergence_error_target": float, "min_iterations": int,
+    "dfsph": {"density_error_target": float, "divergence_error_target": float, "max_density_error": float,
+              "min_iterations": int,
               "divergence_min_iterations": int, "max_iterations": int},
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
@@ -218,9 +219,11 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
         raise SceneError(f"{source}: density: continuity is WCSPH's; DFSPH sums density and solves for it")
     df = DfsphSettings(**data.get("dfsph", {}))
     if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
+            and df.density_error_target <= df.max_density_error < 1.0
             and 1 <= df.min_iterations <= df.max_iterations <= 1000
             and 1 <= df.divergence_min_iterations <= df.max_iterations):
-        raise SceneError(f"{source}: dfsph needs 0 < density_error_target, divergence_error_target < 0.1 and "
+        raise SceneError(f"{source}: dfsph needs 0 < density_error_target, divergence_error_target < 0.1, "
+                         f"density_error_target ≤ max_density_error < 1 and "
                          f"1 ≤ min_iterations, divergence_min_iterations ≤ max_iterations ≤ 1000")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
@@ -232,6 +235,7 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
                  density=density, density_reinit_steps=reinit, negative_pressure=negative_pressure,
                  kernel=kernel, walls=walls,
                  dfsph=replace(df, density_error_target=float(df.density_error_target),
+                               max_density_error=float(df.max_density_error),
                                divergence_error_target=float(df.divergence_error_target)))
 
 

@@ -72,20 +72,38 @@ def water_at_rest():
 
 
 def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
-    """Measured after 3 s (2026-12-14): max compression 0.25 %, mean |ρ/ρ₀ − 1| 0.09 %, mean
-    profile error 0.009 (0.01–0.06 while the layer still sways), bottom pressure 1 % below
-    ρ₀ g d. Not yet met (issue "Water that stays water"): the layer stands 3.6 % short of its
-    rest depth and still sways at 3 s (0.13 J, 0.18 m/s)."""
+    """Measured after 3 s (2026-12-14, walls with the contact term): no particle compressed
+    (max ρ/ρ₀ − 1 = −0.01 %), mean |ρ/ρ₀ − 1| 0.13 % (the surface layer's short kernel
+    sums), mean profile error 0.0015, bottom pressure 1.4 % above ρ₀ g d. Not yet met (issue
+    "Water that stays water"): mean ≤ 0.1 %, and the layer still sways at 3 s (0.04 J, up to
+    0.12 m/s)."""
     s = water_at_rest
     e = s.densities / s.fluid.rest_density - 1.0
     assert e.max() < 0.01 and np.abs(e).mean() < 0.002
     assert s.last_compression < s.scene.dfsph.density_error_target
-    depth = s.n * s.fluid.particle_mass / (s.fluid.rest_density * s.scene.tank_size[0] * s.scene.tank_size[1])
     g = -s.fluid.gravity[2]
     _, mean, bottom = metrics.hydrostatic_profile(s.positions, s.pressures, s.scene.tank_size,
                                                   s.fluid.particle_mass, g, s.spacing)
-    assert mean < 0.08 and bottom == pytest.approx(s.fluid.rest_density * g * depth, rel=0.05)
+    assert mean < 0.02 and bottom == pytest.approx(s.fluid.rest_density * g * rest_depth(s), rel=0.02)
     assert np.isfinite(s.positions).all() and inside_tank(s) and s.retries == 0
+
+
+def rest_depth(s):
+    """N m / (ρ₀ A), m: the depth the water fills at rest density."""
+    return s.n * s.fluid.particle_mass / (s.fluid.rest_density * s.scene.tank_size[0] * s.scene.tank_size[1])
+
+
+def test_water_at_rest_stands_near_its_rest_depth_with_no_sheet_on_the_floor(water_at_rest):
+    """The floor layer rests about half a spacing up, as the lattice it started from. Measured
+    after 3 s: floor layer at 0.0120 m (s/2 = 0.0136), none below s/4, twice the mean height
+    1.4 % short of the rest depth (the issue asks 1 %). Without the walls' contact term the
+    floor layer sank to 0.003 m (all 239 of it below s/4) and the water stood 3.6 % short."""
+    s = water_at_rest
+    z = np.sort(s.positions[:, 2])
+    floor_layer = round(s.scene.tank_size[0] / s.spacing) * round(s.scene.tank_size[1] / s.spacing)
+    assert z[:floor_layer].mean() == pytest.approx(0.5 * s.spacing, rel=0.15)
+    assert (z < 0.25 * s.spacing).sum() == 0
+    assert 2.0 * z.mean() == pytest.approx(rest_depth(s), rel=0.02)
 
 
 def test_dam_break_as_water_stays_incompressible():
@@ -105,13 +123,15 @@ def test_periods_land_without_a_sliver_of_a_step(period):
     the warm start rescales κ to the step's Δt: a 10⁻⁵ s landing step made DFSPH correct the
     compression at δ h / Δt and hand that pressure to the next step (before, over these
     0.6 s: 2 retries and a particle at 35 m/s with the node's 1/60 s period, 174 m/s with
-    0.013 s; after: none, 5.6 m/s at most, in a quarter of the steps)."""
+    0.013 s; after: none, 5.6 m/s at most, in a quarter of the steps; with the walls'
+    contact term one particle of the run-up jet at the far wall may leave the floor corner
+    at about twice the front's speed: 8.6 m/s seen)."""
     s = load_solver("dam_break_2d_water")
     fastest = 0.0
     while s.time < 0.6 - 1e-9:
         s.advance(period)
         fastest = max(fastest, float(np.linalg.norm(s.velocities, axis=1).max()))
-    assert s.retries == 0 and fastest < 8.0  # m/s; the front runs at about 2 √(g H) = 4.4
+    assert s.retries == 0 and fastest < 10.0  # m/s; the front runs at about 2 √(g H) = 4.4
 
 
 @pytest.mark.parametrize("overrides, words", [

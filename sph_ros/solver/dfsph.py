@@ -52,12 +52,12 @@ def _separation(position, i, j):
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma, rest_density,
                        walls, tank, dim, table, inv_step, edges, corners, density, alpha, gradient_factor,
-                       wall_gradient):
+                       wall_gradient, wall_fraction, fluid_gradient, gradient_squares):
     """ρ_i = Σ_j m W_ij (+ ρ₀ F) and α_i = ρ_i / (|Σ m ∇W|² + Σ |m ∇W|²) (0 for a lone particle).
 
     Also keeps what both solves read at these positions, so that their iterations evaluate
-    no kernel: g_ij with ∇W_ij = g_ij (x_i − x_j), in the neighbour list's slots, and the
-    walls' ∇F_i (1/m)."""
+    no kernel: g_ij with ∇W_ij = g_ij (x_i − x_j), in the neighbour list's slots, the walls'
+    F_i and ∇F_i (1/m), and the fluid's Σ m ∇W and Σ |m ∇W|² (α at another wall gradient)."""
     for i in prange(n):
         base = i * stride
         count = neighbour_count[i]
@@ -74,14 +74,17 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
             gy += g * dy
             gz += g * dz
             squares += g * g * r * r
-        wx = wy = wz = 0.0
+        fluid_gradient[i, 0], fluid_gradient[i, 1], fluid_gradient[i, 2] = gx, gy, gz
+        gradient_squares[i] = squares
+        f = wx = wy = wz = 0.0
         if walls:
-            f, wx, wy, wz = wall_density(position, i, tank, dim, table, inv_step, h, edges, corners)
+            f, wx, wy, wz = wall_density(position[i], tank, dim, table, inv_step, h, edges, corners)
             rho += rest_density * f
             gx += rest_density * wx
             gy += rest_density * wy
             gz += rest_density * wz
         wall_gradient[i, 0], wall_gradient[i, 1], wall_gradient[i, 2] = wx, wy, wz
+        wall_fraction[i] = f
         density[i] = rho
         denominator = gx * gx + gy * gy + gz * gz + squares
         alpha[i] = rho / denominator if denominator > 0.0 else 0.0
@@ -89,8 +92,9 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count, gradient_factor, wall_gradient,
-                 mass, rest_density, rate):
-    """Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + ρ₀ v_i·∇F (the walls at rest), kg/m³/s."""
+                 linear_walls, mass, rest_density, rate):
+    """Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + ρ₀ v_i·∇F (the walls at rest; without
+    ``linear_walls`` the fluid's part only, for ``predicted_walls`` to add theirs), kg/m³/s."""
     for i in prange(n):
         base = i * stride
         total = 0.0
@@ -100,9 +104,10 @@ def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count,
             total += gradient_factor[base + c] * ((velocity[i, 0] - velocity[j, 0]) * dx
                                                   + (velocity[i, 1] - velocity[j, 1]) * dy
                                                   + (velocity[i, 2] - velocity[j, 2]) * dz)
-        rate[i] = mass * total + rest_density * (velocity[i, 0] * wall_gradient[i, 0]
-                                                 + velocity[i, 1] * wall_gradient[i, 1]
-                                                 + velocity[i, 2] * wall_gradient[i, 2])
+        rate[i] = mass * total
+        if linear_walls:
+            rate[i] += rest_density * (velocity[i, 0] * wall_gradient[i, 0] + velocity[i, 1] * wall_gradient[i, 1]
+                                       + velocity[i, 2] * wall_gradient[i, 2])
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -125,6 +130,28 @@ def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride,
         velocity[i, 2] -= dt * (mass * az + wall * wall_gradient[i, 2])
 
 
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def predicted_walls(position, velocity, n, dt, density, wall_fraction, fluid_gradient, gradient_squares,
+                    rest_density, tank, dim, table, inv_step, h, edges, corners, predicted, rate, wall_gradient,
+                    alpha):
+    """The walls in the density solve, taken at the predicted position x* = x + Δt v* rather
+    than linearised at x: rate_i += ρ₀ (F(x*) − F(x))/Δt, and ∇F(x*) (the kick's wall term)
+    and α at x* (ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²)). A particle moving at 3 m/s
+    crosses the walls' contact term (``walls.CONTACT``, half a spacing deep) within one step,
+    where the gradient at x does not see it (+95 % in the 2D dam break)."""
+    for i in prange(n):
+        for a in range(3):
+            predicted[i, a] = position[i, a] + dt * velocity[i, a]
+        f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
+        rate[i] += rest_density * (f - wall_fraction[i]) / dt
+        wall_gradient[i, 0], wall_gradient[i, 1], wall_gradient[i, 2] = wx, wy, wz
+        gx = fluid_gradient[i, 0] + rest_density * wx
+        gy = fluid_gradient[i, 1] + rest_density * wy
+        gz = fluid_gradient[i, 2] + rest_density * wz
+        denominator = gx * gx + gy * gy + gz * gz + gradient_squares[i]
+        alpha[i] = density[i] / denominator if denominator > 0.0 else 0.0
+
+
 # the divergence solve leaves out particles with fewer neighbours than this (3D, 2D): at the
 # free surface the kernel sum is short, α is large and κᵛ would throw them (SPlisHSPlasH's
 # DFSPH uses the same thresholds)
@@ -133,10 +160,10 @@ SURFACE_NEIGHBOURS = {3: 20, 2: 7}
 
 @njit(cache=True, nogil=True)
 def stiffness(density, rate, alpha, n, dt, rest_density, divergence, neighbour_count, surface, kappa):
-    """κ of one iteration into ``kappa`` (m²/s²); returns the mean error it corrects: density
-    solve mean(max(ρ + Δt Dρ/Dt − ρ₀, 0))/ρ₀, divergence solve mean(max(Dρ/Dt, 0)) Δt/ρ₀
+    """κ of one iteration into ``kappa`` (m²/s²); returns the mean and the largest error it
+    corrects: density solve max(ρ + Δt Dρ/Dt − ρ₀, 0)/ρ₀, divergence solve max(Dρ/Dt, 0) Δt/ρ₀
     over particles with at least ``surface`` neighbours (the others take no κᵛ)."""
-    total = 0.0
+    total = largest = 0.0
     for i in range(n):
         if divergence:
             error = max(rate[i], 0.0) * dt if neighbour_count[i] - 1 >= surface else 0.0
@@ -144,7 +171,8 @@ def stiffness(density, rate, alpha, n, dt, rest_density, divergence, neighbour_c
             error = max(density[i] + dt * rate[i] - rest_density, 0.0)
         kappa[i] = error * alpha[i] / (dt * dt)
         total += error
-    return total / (n * rest_density) if n else 0.0
+        largest = max(largest, error)
+    return (total / (n * rest_density) if n else 0.0), largest / rest_density
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -178,7 +206,7 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
         ax, ay, az = external_acceleration(i, position, forcing)
         if use_viscosity:
             if walls:  # the wall at rest: v_ib = v_i
-                fx, fy, fz = wall_friction(position, velocity, i, tank, dim, table, inv_step)
+                fx, fy, fz = wall_friction(position[i], velocity[i], tank, dim, table, inv_step)
                 vx += fx
                 vy += fy
                 vz += fz
@@ -191,7 +219,7 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
                 cx += wall_gradient[i, 0]
                 cy += wall_gradient[i, 1]
                 cz += wall_gradient[i, 2]
-                lap += wall_laplacian(position, i, tank, dim, table, inv_step)
+                lap += wall_laplacian(position[i], tank, dim, table, inv_step)
             sx, sy, sz = surface_tension_acceleration(surface_tension, threshold, cx, cy, cz, lap, density[i])
             ax += sx
             ay += sy
@@ -213,20 +241,32 @@ def _solve(s, dt, kappa_sum, divergence):
     step, which threw particles at the dam-break front to 57 m/s."""
     n, fl, settings = s.n, s.fluid, s.scene.dfsph
     target = settings.divergence_error_target if divergence else settings.density_error_target
+    largest_allowed = math.inf if divergence else settings.max_density_error
     least = settings.divergence_min_iterations if divergence else settings.min_iterations
-    pairs = (s._neighbour_list, s._stride, s._neighbour_count, s._gradient_factor, s._wall_gradient,
-             fl.particle_mass, fl.rest_density)
+    lists = (s._neighbour_list, s._stride, s._neighbour_count, s._gradient_factor)
+    predict = not divergence and s.scene.walls == "volume"
+    kick_walls = s._predicted_wall_gradient if predict else s._wall_gradient
+    alpha = s._alpha_predicted if predict else s._alpha
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
     kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
-    pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *pairs, dt)
+    pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *lists, s._wall_gradient,
+                  fl.particle_mass, fl.rest_density, dt)
     iteration = 0
     while True:
-        density_rate(s._position, s._velocity, n, *pairs, s._scratch1)
-        error = stiffness(s._density, s._scratch1, s._alpha, n, dt, fl.rest_density, divergence,
-                          s._neighbour_count, SURFACE_NEIGHBOURS[s.dim], kappa)
-        if (iteration >= least and error < target) or iteration >= settings.max_iterations:
+        density_rate(s._position, s._velocity, n, *lists, s._wall_gradient, not predict, fl.particle_mass,
+                     fl.rest_density, s._scratch1)
+        if predict:
+            walls, tank, dim, table, inv_step, edges, corners = s.wall_args()
+            predicted_walls(s._position, s._velocity, n, dt, s._density, s._wall_fraction, s._fluid_gradient,
+                            s._gradient_squares, fl.rest_density, tank, dim, table, inv_step, fl.support_radius,
+                            edges, corners, s._predicted, s._scratch1, kick_walls, alpha)
+        error, largest = stiffness(s._density, s._scratch1, alpha, n, dt, fl.rest_density, divergence,
+                                   s._neighbour_count, SURFACE_NEIGHBOURS[s.dim], kappa)
+        if (iteration >= least and error < target and largest <= largest_allowed) \
+                or iteration >= settings.max_iterations:
             return iteration, error
-        pressure_kick(s._position, s._velocity, kappa, s._density, n, *pairs, dt)
+        pressure_kick(s._position, s._velocity, kappa, s._density, n, *lists, kick_walls, fl.particle_mass,
+                      fl.rest_density, dt)
         kappa_sum[:n] += kappa[:n]
         iteration += 1
 

@@ -39,9 +39,13 @@ class DfsphSettings:
     ``density_error_target``, the divergence-free solve once mean(max(Dρ/Dt, 0)) Δt/ρ₀ is
     below ``divergence_error_target`` (the 2017 paper's 0.1 %), each after at most
     ``max_iterations``; the density solve after at least ``min_iterations``, the divergence
-    solve after ``divergence_min_iterations`` (SPlisHSPlasH's DFSPH: 2 and 1)."""
+    solve after ``divergence_min_iterations`` (SPlisHSPlasH's DFSPH: 2 and 1). The density
+    solve also goes on while any particle's predicted compression exceeds
+    ``max_density_error``: a mean alone left single particles driven into a wall or a
+    corner compressed by several per cent."""
 
     density_error_target: float = 0.0005
+    max_density_error: float = 0.01
     divergence_error_target: float = 0.001
     min_iterations: int = 2
     divergence_min_iterations: int = 1

@@ -197,10 +197,12 @@ class Solver:
         old = self.__dict__
         for name in ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
                      "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
-                     "_drift_velocity", "_wall_gradient"):
+                     "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient",
+                     "_fluid_gradient"):
             setattr(self, name, grown(old.get(name), (cap, 3)))
         for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
-                     "_kappa_density", "_kappa_divergence",
+                     "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares",
+                     "_alpha_predicted",
                      "_predicted_density", "_compression", "_scratch1", "_backup_density"):
             setattr(self, name, grown(old.get(name), cap))
         for name in ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order"):
@@ -518,7 +520,8 @@ class Solver:
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
                                      fl.support_radius, fl.particle_mass, self.kernel_sigma, fl.rest_density,
                                      *self.wall_args(), self._density, self._alpha, self._gradient_factor,
-                                     self._wall_gradient)
+                                     self._wall_gradient, self._wall_fraction, self._fluid_gradient,
+                                     self._gradient_squares)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
 

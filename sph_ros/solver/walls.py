@@ -27,6 +27,18 @@ from .cubic_spline import cubic, cubic_constant, cubic_gradient_factor
 SAMPLES = 1025   # table points over [0, h]
 FRACTION, AREA, LAPLACIAN, FRICTION_NORMAL, FRICTION_TANGENTIAL = range(5)  # rows of wall_table
 EPS = 0.01       # the viscosity term's 0.01 h² regulariser
+# Contact: closer than half a spacing a particle overlaps the wall's first layer; the wall's
+# density fraction then grows by CONTACT (1 − 2d/s)² on top of the lattice's F. The lattice
+# alone supports a particle too weakly there: its own pressure acts on the wall once
+# ((κ_i/ρ_i) ρ₀ ∇F, the energy-consistent form; mirrored, 2×, it gained energy: KE 0.3 → 10 J
+# in 2 s at rest) while the fluid above pushes it with (κ_i + κ_j), so the floor layer of
+# water at rest sank to d = 0.003 m (s/2 = 0.0136) and the layer stood 3.6 % short. Measured
+# (hydrostatic_3d_water, 3 s; the 2D water block dropped from twice its height):
+#   CONTACT 0    floor layer at 0.003 m, 3.6 % short, no energy gain
+#   CONTACT 0.5  floor layer at 0.012 m, 1.4 % short, no energy gain
+#   CONTACT 1.5  floor layer at 0.013 m, 1.0 % short, +47 % energy at the impact (none with
+#                a velocity CFL of 0.3 instead of 0.4: the contact is too stiff for the step)
+CONTACT = 0.5
 
 
 @njit(cache=True)
@@ -57,19 +69,24 @@ def _wall_lattice(d, h, sigma, dim, spacing, volume):
 
 
 def wall_table(dim, h, spacing, particle_mass, rest_density, samples=SAMPLES):
-    """Rows FRACTION, AREA, LAPLACIAN, FRICTION_NORMAL, FRICTION_TANGENTIAL at d = k h/(samples − 1):
-    F(d); A(d) = −F'(d); F''(d); and the viscosity tensor's normal and tangential parts
-    Tn, Tt (1/m², Σ V g x⊗x/(r² + εh²), so that a wall at rest adds 2(dim + 2) ν (Tn (v·n) n
-    + Tt v_t) to a particle's acceleration). The wall is the fluid's own rest lattice
-    continued behind the plane (V = m/ρ₀ per site: Akinci et al. 2012's boundary particles,
-    tabulated), so a particle of the rest lattice sums to exactly the lattice's density at
-    a wall as inside; a continuum behind the plane (∫W over the half-space) gave +9.5 % at
-    a wall and +17 % in a floor corner for h = 2 s, and set the resting layer moving."""
+    """Rows FRACTION, AREA, LAPLACIAN, FRICTION_NORMAL, FRICTION_TANGENTIAL at d = k h/(samples
+    − 1): F(d) (with the ``CONTACT`` term below s/2); A(d) = −F'(d); the lattice's F''(d);
+    and the viscosity tensor's normal and tangential parts Tn, Tt (1/m², Σ V g x⊗x/(r² +
+    εh²), so that a wall at rest adds 2(dim + 2) ν (Tn (v·n) n + Tt v_t) to a particle's
+    acceleration). The wall is the fluid's own rest lattice continued behind the plane (V =
+    m/ρ₀ per site: Akinci et al. 2012's boundary particles, tabulated), so a particle of the
+    rest lattice sums to exactly the lattice's density at a wall as inside; a continuum
+    behind the plane (∫W over the half-space) gave +9.5 % at a wall and +17 % in a floor
+    corner for h = 2 s, and set the resting layer moving."""
     sigma = cubic_constant(dim, h)
     d = np.linspace(0.0, h, samples)
     rows = np.array([_wall_lattice(x, h, sigma, dim, spacing, particle_mass / rest_density) for x in d])
     area = rows[:, 1]
-    return np.stack([rows[:, 0], area, -np.gradient(area, d[1] - d[0]), rows[:, 2], rows[:, 3]])
+    laplacian = -np.gradient(area, d[1] - d[0])  # of the lattice alone: the colour field sees no contact term
+    overlap = np.clip(1.0 - d / (0.5 * spacing), 0.0, None)
+    fraction = rows[:, 0] + CONTACT * overlap ** 2
+    area = area + 2.0 * CONTACT * overlap / (0.5 * spacing)
+    return np.stack([fraction, area, laplacian, rows[:, 2], rows[:, 3]])
 
 
 EDGE_SAMPLES = 129     # per distance, for the region behind two walls
@@ -155,20 +172,19 @@ def _trilinear(grid, row, u, v, w):
 
 
 @njit(inline="always", cache=True)
-def _nearest_walls(position, i, axis, tank):
+def _nearest_walls(x, axis, tank):
     """(distance, sign) to the nearer of the two planes along ``axis``; sign = ∂d/∂x (+1 at 0)."""
-    x = position[i, axis]
-    return (x, 1.0) if x <= tank[axis] - x else (tank[axis] - x, -1.0)
+    return (x[axis], 1.0) if x[axis] <= tank[axis] - x[axis] else (tank[axis] - x[axis], -1.0)
 
 
 @njit(inline="always", cache=True)
-def overlap_correction(position, i, tank, dim, h, edges, corners):
-    """(−Σ edges + Σ corners) of the density fraction and its gradient for particle i: the
+def overlap_correction(x, tank, dim, h, edges, corners):
+    """(−Σ edges + Σ corners) of the density fraction and its gradient at point x: the
     region behind two (three) walls, counted twice (three times) by the planes. Only the
     nearer plane of each axis can be within h (a tank is wider than 2h)."""
-    da, sa = _nearest_walls(position, i, 0, tank)
-    db, sb = _nearest_walls(position, i, 2, tank)
-    dc, sc = _nearest_walls(position, i, 1, tank) if dim == 3 else (h, 1.0)
+    da, sa = _nearest_walls(x, 0, tank)
+    db, sb = _nearest_walls(x, 2, tank)
+    dc, sc = _nearest_walls(x, 1, tank) if dim == 3 else (h, 1.0)
     inv = (edges.shape[1] - 1) / h
     f = gx = gy = gz = 0.0
     # each pair of axes: E(d₁, d₂), ∂E/∂d₁ = E1(d₁, d₂), ∂E/∂d₂ = E1(d₂, d₁)
@@ -206,72 +222,71 @@ def _lookup(table, row, d, inv_step):
 
 
 @njit(inline="always", cache=True)
-def _along(position, i, axis, tank, table, row, inv_step):
-    """Row ``row`` at the distances of particle i to the planes at 0 and L along ``axis``."""
-    x = position[i, axis]
-    return _lookup(table, row, x, inv_step), _lookup(table, row, tank[axis] - x, inv_step)
+def _along(x, axis, tank, table, row, inv_step):
+    """Row ``row`` at the distances of point x to the planes at 0 and L along ``axis``."""
+    return _lookup(table, row, x[axis], inv_step), _lookup(table, row, tank[axis] - x[axis], inv_step)
 
 
 @njit(inline="always", cache=True)
-def _both(position, i, axis, tank, table, row, inv_step):
-    lo, hi = _along(position, i, axis, tank, table, row, inv_step)
+def _both(x, axis, tank, table, row, inv_step):
+    lo, hi = _along(x, axis, tank, table, row, inv_step)
     return lo + hi
 
 
 @njit(inline="always", cache=True)
-def wall_density(position, i, tank, dim, table, inv_step, h, edges, corners):
-    """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) of particle i over the box's walls (2D: the four lines of
+def wall_density(x, tank, dim, table, inv_step, h, edges, corners):
+    """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) at point x over the box's walls (2D: the four lines of
     the x–z plane): the density fraction (1) the walls add and its gradient (1/m). At the
     plane at 0 the inward normal is +axis, so ∂F/∂x = −A there; at the plane at L, +A;
     edges and corners by inclusion–exclusion (``overlap_correction``)."""
-    f, gx, gy, gz = _plane_density(position, i, tank, dim, table, inv_step)
-    cf, cx, cy, cz = overlap_correction(position, i, tank, dim, h, edges, corners)
+    f, gx, gy, gz = _plane_density(x, tank, dim, table, inv_step)
+    cf, cx, cy, cz = overlap_correction(x, tank, dim, h, edges, corners)
     return f + cf, gx + cx, gy + cy, gz + cz
 
 
 @njit(inline="always", cache=True)
-def _plane_density(position, i, tank, dim, table, inv_step):
+def _plane_density(x, tank, dim, table, inv_step):
     f = gy = 0.0
-    lo, hi = _along(position, i, 0, tank, table, FRACTION, inv_step)
+    lo, hi = _along(x, 0, tank, table, FRACTION, inv_step)
     f += lo + hi
-    lo, hi = _along(position, i, 0, tank, table, AREA, inv_step)
+    lo, hi = _along(x, 0, tank, table, AREA, inv_step)
     gx = hi - lo
-    lo, hi = _along(position, i, 2, tank, table, FRACTION, inv_step)
+    lo, hi = _along(x, 2, tank, table, FRACTION, inv_step)
     f += lo + hi
-    lo, hi = _along(position, i, 2, tank, table, AREA, inv_step)
+    lo, hi = _along(x, 2, tank, table, AREA, inv_step)
     gz = hi - lo
     if dim == 3:
-        lo, hi = _along(position, i, 1, tank, table, FRACTION, inv_step)
+        lo, hi = _along(x, 1, tank, table, FRACTION, inv_step)
         f += lo + hi
-        lo, hi = _along(position, i, 1, tank, table, AREA, inv_step)
+        lo, hi = _along(x, 1, tank, table, AREA, inv_step)
         gy = hi - lo
     return f, gx, gy, gz
 
 
 @njit(inline="always", cache=True)
-def wall_laplacian(position, i, tank, dim, table, inv_step):
-    """∇²F of particle i, 1/m² (the walls' share of the colour field's Laplacian)."""
-    lo, hi = _along(position, i, 0, tank, table, LAPLACIAN, inv_step)
+def wall_laplacian(x, tank, dim, table, inv_step):
+    """∇²F at point x, 1/m² (the walls' share of the colour field's Laplacian)."""
+    lo, hi = _along(x, 0, tank, table, LAPLACIAN, inv_step)
     total = lo + hi
-    lo, hi = _along(position, i, 2, tank, table, LAPLACIAN, inv_step)
+    lo, hi = _along(x, 2, tank, table, LAPLACIAN, inv_step)
     total += lo + hi
     if dim == 3:
-        lo, hi = _along(position, i, 1, tank, table, LAPLACIAN, inv_step)
+        lo, hi = _along(x, 1, tank, table, LAPLACIAN, inv_step)
         total += lo + hi
     return total
 
 
 @njit(inline="always", cache=True)
-def wall_friction(position, velocity, i, tank, dim, table, inv_step):
-    """Σ over planes of Tn (v·n) n + Tt v_t for particle i, 1/m²·m/s: the walls at rest in the
+def wall_friction(x, v, tank, dim, table, inv_step):
+    """Σ over planes of Tn (v·n) n + Tt v_t for a particle at x moving at v, 1/m²·m/s: the walls at rest in the
     viscosity sum (times 2(dim + 2) ν it is the acceleration; Tn, Tt < 0 oppose v)."""
-    nx = _both(position, i, 0, tank, table, FRICTION_NORMAL, inv_step)
-    tx = _both(position, i, 0, tank, table, FRICTION_TANGENTIAL, inv_step)
-    nz = _both(position, i, 2, tank, table, FRICTION_NORMAL, inv_step)
-    tz = _both(position, i, 2, tank, table, FRICTION_TANGENTIAL, inv_step)
+    nx = _both(x, 0, tank, table, FRICTION_NORMAL, inv_step)
+    tx = _both(x, 0, tank, table, FRICTION_TANGENTIAL, inv_step)
+    nz = _both(x, 2, tank, table, FRICTION_NORMAL, inv_step)
+    tz = _both(x, 2, tank, table, FRICTION_TANGENTIAL, inv_step)
     ny = ty = 0.0
     if dim == 3:
-        ny = _both(position, i, 1, tank, table, FRICTION_NORMAL, inv_step)
-        ty = _both(position, i, 1, tank, table, FRICTION_TANGENTIAL, inv_step)
+        ny = _both(x, 1, tank, table, FRICTION_NORMAL, inv_step)
+        ty = _both(x, 1, tank, table, FRICTION_TANGENTIAL, inv_step)
     # a plane normal to axis a: Tn on v_a, Tt on the other components
-    return ((nx + ty + tz) * velocity[i, 0], (ny + tx + tz) * velocity[i, 1], (nz + tx + ty) * velocity[i, 2])
+    return ((nx + ty + tz) * v[0], (ny + tx + tz) * v[1], (nz + tx + ty) * v[2])
