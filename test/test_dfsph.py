@@ -34,6 +34,18 @@ def test_a_rest_lattice_sums_to_its_density_at_a_wall(dim):
                                rtol=2e-2, atol=1e-3 * table[walls.AREA].max())
 
 
+def test_wall_sums_past_a_plane_are_those_at_the_plane():
+    """The density solve evaluates the walls at predicted positions x + Δt v*, which may lie
+    past a plane; there the edge and corner tables are read at distance 0 (before: index −1,
+    the table's far end, and an IndexError under NUMBA_BOUNDSCHECK)."""
+    s = load_solver("hydrostatic_3d_water")
+    _, tank, dim, table, inv_step, edges, corners = s.wall_args()
+    h = s.fluid.support_radius
+    at = walls.wall_density(np.array([0.0, 0.0, 0.0]), tank, dim, table, inv_step, h, edges, corners)
+    past = walls.wall_density(np.array([-0.004, -0.002, -0.003]), tank, dim, table, inv_step, h, edges, corners)
+    np.testing.assert_allclose(past, at, rtol=1e-12)
+
+
 def test_rest_lattice_is_at_rest_density_at_edges_and_corners_too():
     """Planes alone count the region behind two walls twice (measured +1.9 % at an edge, +5.5 %
     in a corner); with the edge and corner tables every particle below the surface layer of

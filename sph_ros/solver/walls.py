@@ -147,8 +147,10 @@ def overlap_tables(dim, h, spacing, particle_mass, rest_density):
 
 @njit(inline="always", cache=True)
 def _bilinear(grid, row, u, v):
-    """grid[row] at fractional indices (u, v) ≥ 0 (0 past the last sample)."""
+    """grid[row] at fractional indices (u, v), taken as 0 below 0 (a predicted position
+    may lie past a plane; 0 past the last sample)."""
     n = grid.shape[1] - 1
+    u, v = max(u, 0.0), max(v, 0.0)
     i, j = int(u), int(v)
     if i >= n or j >= n:
         return 0.0
@@ -160,6 +162,7 @@ def _bilinear(grid, row, u, v):
 @njit(inline="always", cache=True)
 def _trilinear(grid, row, u, v, w):
     n = grid.shape[1] - 1
+    u, v, w = max(u, 0.0), max(v, 0.0), max(w, 0.0)
     i, j, k = int(u), int(v), int(w)
     if i >= n or j >= n or k >= n:
         return 0.0
