@@ -71,3 +71,15 @@ def test_must_be_stable_rows_are_stable(quick_report):
         if r["must_be_stable"]:
             assert r["stable"], r
         assert r["escaped"] == 0 and r["nan"] == 0, r  # never, in any row
+
+
+def test_soak_mode_runs_the_water_row_alone_and_says_its_wall_time(tmp_path):
+    """``report --soak S`` runs only the water dam break under alternating pushes for S
+    simulated seconds and writes soak.json/soak.md (an hour: README)."""
+    done = subprocess.run([executable("report"), "--soak", "4", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    row = json.loads((tmp_path / "soak.json").read_text())
+    assert row["stable"] and row["sim_s"] == pytest.approx(4.0) and row["wall_s"] > 0
+    assert row["nan"] == 0 and row["escaped"] == 0 and row["max_density_ratio"] < 1.2
+    assert "4 s in" in (tmp_path / "soak.md").read_text() and not (tmp_path / "report.md").exists()

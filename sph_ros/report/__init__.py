@@ -1,10 +1,13 @@
 """Accuracy, cost and stability report of the solvers.
 
     python -m sph_ros.report --out DIR [--quick]
+    python -m sph_ros.report --out DIR --soak SECONDS
 
 Writes DIR/report.md, DIR/report.json, PNG plots and one ``*front*.json`` per dam-break
 run. Every figure comes from the run that writes it. ``--quick`` (CI) runs a few
 minutes; the full mode sweeps more settings and runs longer (about an hour on 2 cores).
+``--soak`` runs only the water dam break (2D, DFSPH) under alternating pushes for that
+many simulated seconds (3600: an hour) and writes DIR/soak.json and DIR/soak.md.
 
 Cases, each against something independent of the solver:
 - hydrostatic tank: pressure against the weight of the water above (exact statics),
@@ -29,7 +32,7 @@ import numpy as np
 from ..solver import SimulationDiverged
 from .cases import CONSERVATIVE_LABEL, OverBudget, dam_break, hydrostatic, pass_costs, sloshing, sweep
 from .render import plots, write_markdown
-from .stability import run_stability, stability_cases
+from .stability import run_stability, soak_case, stability_cases
 
 
 class Progress:
@@ -55,9 +58,13 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="a few minutes (CI) instead of about an hour")
     p.add_argument("--budget", type=float, default=None,
                    help="wall seconds one accuracy run may take (stability runs 1.5×); default 40 quick, 300 full")
+    p.add_argument("--soak", type=float, default=None, metavar="SECONDS",
+                   help="only the water soak: SECONDS simulated (wall budget: --budget, default SECONDS)")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.soak is not None:
+        return soak(args.soak, args.budget or args.soak, out)
     t0 = time.perf_counter()
     budget_s = args.budget if args.budget else (40.0 if args.quick else 300.0)
     settings = {"hydrostatic_3d": sweep(args.quick, stiffness=(50.0, 200.0, 800.0)),
@@ -103,6 +110,27 @@ def main(argv=None):
     write_markdown(report, out)
     print(f"report written to {out / 'report.md'} in {report['wall_s']:.0f} s")
     return 0
+
+
+def soak(duration, budget_s, out):
+    """The water soak row (``stability.soak_case``) into out/soak.json and out/soak.md; 0 if
+    it ran stable."""
+    row = run_stability(soak_case(duration), budget_s)
+    row["machine"] = {"cpu": platform.processor() or platform.machine(), "threads": numba.get_num_threads(),
+                      "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    (out / "soak.json").write_text(json.dumps(row, indent=1, default=float))
+    (out / "soak.md").write_text(
+        f"# Water soak: {row['case']}\n\n"
+        f"dam_break_2d_water (DFSPH, {row['particles']} particles), ±3 m/s² along x flipping every 2 s. "
+        f"Simulated {row['sim_s']:.0f} s in {row['wall_s']:.0f} s of wall time ({row['machine']['threads']} threads, "
+        f"{row['machine']['date']}).\n\n"
+        f"stable: {'yes' if row['stable'] else 'NO'}; max ρ/ρ₀ {row['max_density_ratio']:.3f}; escaped "
+        f"{row['escaped']}; NaN {row['nan']}; steps redone {row['retries']}; at Δt_min {row['dt_min_hits']}"
+        + (f"; why: {row['why']}" if row['why'] else "") + "\n")
+    print(f"soak: {row['sim_s']:.0f} s simulated in {row['wall_s']:.0f} s wall, "
+          f"{'stable' if row['stable'] else 'NOT stable: ' + row['why']}, max ρ/ρ₀ {row['max_density_ratio']:.3f} "
+          f"-> {out / 'soak.md'}")
+    return 0 if row["stable"] else 1
 
 
 if __name__ == "__main__":

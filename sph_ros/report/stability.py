@@ -27,6 +27,12 @@ class StabilityCase:
     samples: list = field(default_factory=list)
 
 
+def alternating_push(s):
+    """±3 m/s² along x, the sign flipping every 2 s (the long runs' forcing)."""
+    phase = int(s.time / 2.0) % 2
+    s.set_body_acceleration(((3.0 if phase else -3.0), 0.0, 0.0))
+
+
 def stability_cases(quick):
     cases = []
     for k in (3.0, 30.0, 300.0, 3000.0):
@@ -83,20 +89,16 @@ def stability_cases(quick):
     cases.append(StabilityCase(f"{drops} droplets", "dam_break_2d", {"max_particles": 20000},
                                0.4 if quick else 2.0, True, forced=True, during=droplets))
     long_run = 10.0 if quick else 600.0
-
-    def sloshing_forcing(s):
-        phase = int(s.time / 2.0) % 2
-        s.set_body_acceleration(((3.0 if phase else -3.0), 0.0, 0.0))
     cases.append(StabilityCase(f"{long_run:g} s with alternating pushes", "dam_break_2d", {}, long_run, True,
-                               forced=True, during=sloshing_forcing))
+                               forced=True, during=alternating_push))
     # promised since the evolved density is replaced by the kernel sum every 20 steps; sampled
     # every 5 s over 600 s: ρ/ρ₀ ≤ 1.45, mean 0.97–1.01 (without: ≤ 2.35, the mean drifting up
     # to 1.10; before the ρ ≥ m W(0) floor, ρ/ρ₀ = 470 at 600 s)
     cases.append(StabilityCase(f"{long_run:g} s with alternating pushes, k=30, {CONSERVATIVE_LABEL}", "dam_break_2d",
                                {**CONSERVATIVE, "fluid": {"stiffness": 30.0}}, long_run, True, forced=True,
-                               during=sloshing_forcing))
+                               during=alternating_push))
     cases += switch_cases(quick)
-    return cases + water_stability_cases(quick, sloshing_forcing)
+    return cases + water_stability_cases(quick)
 
 
 def switch_cases(quick):
@@ -126,7 +128,7 @@ def switch_cases(quick):
                           duration, True, during=switch_to("wcsph"))]
 
 
-def water_stability_cases(quick, sloshing_forcing):
+def water_stability_cases(quick):
     """The same trials for the water model (DFSPH, cubic spline, walls in the sums) on the 2D
     water dam break: all promised."""
     water, short = "dam_break_2d_water", 0.5 if quick else 2.0
@@ -158,10 +160,15 @@ def water_stability_cases(quick, sloshing_forcing):
                 pass
     cases.append(StabilityCase(f"DFSPH {drops} droplets", water, {"max_particles": 20000}, short, True,
                                forced=True, during=droplets))
-    long_run = 10.0 if quick else 600.0
-    cases.append(StabilityCase(f"DFSPH {long_run:g} s with alternating pushes", water, {}, long_run, True,
-                               forced=True, during=sloshing_forcing))
+    cases.append(soak_case(10.0 if quick else 600.0))
     return cases
+
+
+def soak_case(duration):
+    """The water dam break (2D) with ``alternating_push`` for ``duration`` simulated seconds:
+    the full report's 600 s row, and ``report --soak`` for an hour."""
+    return StabilityCase(f"DFSPH {duration:g} s with alternating pushes", "dam_break_2d_water", {}, duration, True,
+                         forced=True, during=alternating_push)
 
 
 def total_energy(solver):
