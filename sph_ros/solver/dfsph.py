@@ -111,16 +111,17 @@ def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count,
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def pressure_kick(position, velocity, kappa, density, n, neighbour_list, stride, neighbour_count, gradient_factor,
+def pressure_kick(position, velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, gradient_factor,
                   wall_gradient, mass, rest_density, dt):
-    """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads κ, writes v_i)."""
+    """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads
+    ``kappa_ratio`` = κ/ρ, divided once per particle rather than once per pair; writes v_i)."""
     for i in prange(n):
         base = i * stride
-        ki = kappa[i] / density[i]
+        ki = kappa_ratio[i]
         ax = ay = az = 0.0
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
-            g = (ki + kappa[j] / density[j]) * gradient_factor[base + c]
+            g = (ki + kappa_ratio[j]) * gradient_factor[base + c]
             ax += g * (position[i, 0] - position[j, 0])
             ay += g * (position[i, 1] - position[j, 1])
             az += g * (position[i, 2] - position[j, 2])
@@ -249,8 +250,10 @@ def _solve(s, dt, kappa_sum, divergence):
     alpha = s._alpha_predicted if predict else s._alpha
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
     kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
-    pressure_kick(s._position, s._velocity, kappa_sum, s._density, n, *lists, s._wall_gradient,
-                  fl.particle_mass, fl.rest_density, dt)
+    ratio = s._kappa_ratio
+    np.divide(kappa_sum[:n], s._density[:n], out=ratio[:n])
+    pressure_kick(s._position, s._velocity, ratio, n, *lists, s._wall_gradient, fl.particle_mass,
+                  fl.rest_density, dt)
     iteration = 0
     while True:
         density_rate(s._position, s._velocity, n, *lists, s._wall_gradient, not predict, fl.particle_mass,
@@ -265,8 +268,8 @@ def _solve(s, dt, kappa_sum, divergence):
         if (iteration >= least and error < target and largest <= largest_allowed) \
                 or iteration >= settings.max_iterations:
             return iteration, error
-        pressure_kick(s._position, s._velocity, kappa, s._density, n, *lists, kick_walls, fl.particle_mass,
-                      fl.rest_density, dt)
+        np.divide(kappa[:n], s._density[:n], out=ratio[:n])
+        pressure_kick(s._position, s._velocity, ratio, n, *lists, kick_walls, fl.particle_mass, fl.rest_density, dt)
         kappa_sum[:n] += kappa[:n]
         iteration += 1
 

@@ -201,7 +201,7 @@ class Solver:
                      "_fluid_gradient"):
             setattr(self, name, grown(old.get(name), (cap, 3)))
         for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
-                     "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares",
+                     "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
                      "_alpha_predicted",
                      "_predicted_density", "_compression", "_scratch1", "_backup_density"):
             setattr(self, name, grown(old.get(name), cap))
