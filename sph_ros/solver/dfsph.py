@@ -91,26 +91,6 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def density_rate(position, velocity, n, neighbour_list, stride, neighbour_count, gradient_factor, wall_gradient,
-                 linear_walls, mass, rest_density, rate):
-    """Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + ρ₀ v_i·∇F (the walls at rest; without
-    ``linear_walls`` the fluid's part only, for ``predicted_walls`` to add theirs), kg/m³/s."""
-    for i in prange(n):
-        base = i * stride
-        total = 0.0
-        for c in range(neighbour_count[i]):
-            j = neighbour_list[base + c]
-            dx, dy, dz, _ = _separation(position, i, j)
-            total += gradient_factor[base + c] * ((velocity[i, 0] - velocity[j, 0]) * dx
-                                                  + (velocity[i, 1] - velocity[j, 1]) * dy
-                                                  + (velocity[i, 2] - velocity[j, 2]) * dz)
-        rate[i] = mass * total
-        if linear_walls:
-            rate[i] += rest_density * (velocity[i, 0] * wall_gradient[i, 0] + velocity[i, 1] * wall_gradient[i, 1]
-                                       + velocity[i, 2] * wall_gradient[i, 2])
-
-
-@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def pressure_kick(position, velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, gradient_factor,
                   wall_gradient, mass, rest_density, dt):
     """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads
@@ -131,46 +111,64 @@ def pressure_kick(position, velocity, kappa_ratio, n, neighbour_list, stride, ne
         velocity[i, 2] -= dt * (mass * az + wall * wall_gradient[i, 2])
 
 
-@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def predicted_walls(position, velocity, n, dt, density, wall_fraction, fluid_gradient, gradient_squares,
-                    rest_density, tank, dim, table, inv_step, h, edges, corners, predicted, rate, wall_gradient,
-                    alpha):
-    """The walls in the density solve, taken at the predicted position x* = x + Δt v* rather
-    than linearised at x: rate_i += ρ₀ (F(x*) − F(x))/Δt, and ∇F(x*) (the kick's wall term)
-    and α at x* (ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²)). A particle moving at 3 m/s
-    crosses the walls' contact term (``walls.CONTACT``, half a spacing deep) within one step,
-    where the gradient at x does not see it (+95 % in the 2D dam break)."""
-    for i in prange(n):
-        for a in range(3):
-            predicted[i, a] = position[i, a] + dt * velocity[i, a]
-        f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
-        rate[i] += rest_density * (f - wall_fraction[i]) / dt
-        wall_gradient[i, 0], wall_gradient[i, 1], wall_gradient[i, 2] = wx, wy, wz
-        gx = fluid_gradient[i, 0] + rest_density * wx
-        gy = fluid_gradient[i, 1] + rest_density * wy
-        gz = fluid_gradient[i, 2] + rest_density * wz
-        denominator = gx * gx + gy * gy + gz * gz + gradient_squares[i]
-        alpha[i] = density[i] / denominator if denominator > 0.0 else 0.0
-
-
 # the divergence solve leaves out particles with fewer neighbours than this (3D, 2D): at the
 # free surface the kernel sum is short, α is large and κᵛ would throw them (SPlisHSPlasH's
 # DFSPH uses the same thresholds)
 SURFACE_NEIGHBOURS = {3: 20, 2: 7}
 
 
-@njit(cache=True, nogil=True)
-def stiffness(density, rate, alpha, n, dt, rest_density, divergence, neighbour_count, surface, kappa):
-    """κ of one iteration into ``kappa`` (m²/s²); returns the mean and the largest error it
-    corrects: density solve max(ρ + Δt Dρ/Dt − ρ₀, 0)/ρ₀, divergence solve max(Dρ/Dt, 0) Δt/ρ₀
-    over particles with at least ``surface`` neighbours (the others take no κᵛ)."""
-    total = largest = 0.0
-    for i in range(n):
-        if divergence:
-            error = max(rate[i], 0.0) * dt if neighbour_count[i] - 1 >= surface else 0.0
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, gradient_factor, mass, rest_density,
+              density, alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient,
+              gradient_squares, tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa,
+              kappa_ratio):
+    """One iteration's κ (m²/s²) into ``kappa`` and κ/ρ into ``kappa_ratio``, from the rate of
+    density change of the current v*, Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + the walls';
+    returns the mean and the largest error it corrects: density solve
+    max(ρ + Δt Dρ/Dt − ρ₀, 0)/ρ₀, divergence solve max(Dρ/Dt, 0) Δt/ρ₀ over particles with
+    at least ``surface`` neighbours (the others take no κᵛ). One pass (rate, walls, κ and
+    the error) rather than four.
+
+    The walls at rest add ρ₀ v_i·∇F, linearised at x; with ``predict`` (the density solve)
+    they are taken at the predicted position x* = x + Δt v* instead: ρ₀ (F(x*) − F(x))/Δt,
+    with ∇F(x*) into ``kick_gradient`` (the kick's wall term) and α at x*,
+    ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²). A particle moving at 3 m/s crosses the walls'
+    contact term (``walls.CONTACT``, half a spacing deep) within one step, where the gradient
+    at x does not see it (+95 % compression in the 2D dam break)."""
+    total = 0.0
+    largest = 0.0
+    for i in prange(n):
+        base = i * stride
+        rate = 0.0
+        for c in range(neighbour_count[i]):
+            j = neighbour_list[base + c]
+            dx, dy, dz, _ = _separation(position, i, j)
+            rate += gradient_factor[base + c] * ((velocity[i, 0] - velocity[j, 0]) * dx
+                                                 + (velocity[i, 1] - velocity[j, 1]) * dy
+                                                 + (velocity[i, 2] - velocity[j, 2]) * dz)
+        rate *= mass
+        a = alpha[i]
+        if predict:
+            for axis in range(3):
+                predicted[i, axis] = position[i, axis] + dt * velocity[i, axis]
+            f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
+            rate += rest_density * (f - wall_fraction[i]) / dt
+            kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2] = wx, wy, wz
+            gx = fluid_gradient[i, 0] + rest_density * wx
+            gy = fluid_gradient[i, 1] + rest_density * wy
+            gz = fluid_gradient[i, 2] + rest_density * wz
+            denominator = gx * gx + gy * gy + gz * gz + gradient_squares[i]
+            a = density[i] / denominator if denominator > 0.0 else 0.0
         else:
-            error = max(density[i] + dt * rate[i] - rest_density, 0.0)
-        kappa[i] = error * alpha[i] / (dt * dt)
+            rate += rest_density * (velocity[i, 0] * wall_gradient[i, 0] + velocity[i, 1] * wall_gradient[i, 1]
+                                    + velocity[i, 2] * wall_gradient[i, 2])
+        if divergence:
+            error = max(rate, 0.0) * dt if neighbour_count[i] - 1 >= surface else 0.0
+        else:
+            error = max(density[i] + dt * rate - rest_density, 0.0)
+        k = error * a / (dt * dt)
+        kappa[i] = k
+        kappa_ratio[i] = k / density[i]
         total += error
         largest = max(largest, error)
     return (total / (n * rest_density) if n else 0.0), largest / rest_density
@@ -247,28 +245,23 @@ def _solve(s, dt, kappa_sum, divergence):
     lists = (s._neighbour_list, s._stride, s._neighbour_count, s._gradient_factor)
     predict = not divergence and s.scene.walls == "volume"
     kick_walls = s._predicted_wall_gradient if predict else s._wall_gradient
-    alpha = s._alpha_predicted if predict else s._alpha
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
-    kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
     ratio = s._kappa_ratio
+    kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
     np.divide(kappa_sum[:n], s._density[:n], out=ratio[:n])
     pressure_kick(s._position, s._velocity, ratio, n, *lists, s._wall_gradient, fl.particle_mass,
                   fl.rest_density, dt)
+    _, tank, dim, table, inv_step, edges, corners = s.wall_args()
     iteration = 0
     while True:
-        density_rate(s._position, s._velocity, n, *lists, s._wall_gradient, not predict, fl.particle_mass,
-                     fl.rest_density, s._scratch1)
-        if predict:
-            walls, tank, dim, table, inv_step, edges, corners = s.wall_args()
-            predicted_walls(s._position, s._velocity, n, dt, s._density, s._wall_fraction, s._fluid_gradient,
-                            s._gradient_squares, fl.rest_density, tank, dim, table, inv_step, fl.support_radius,
-                            edges, corners, s._predicted, s._scratch1, kick_walls, alpha)
-        error, largest = stiffness(s._density, s._scratch1, alpha, n, dt, fl.rest_density, divergence,
-                                   s._neighbour_count, SURFACE_NEIGHBOURS[s.dim], kappa)
+        error, largest = stiffness(s._position, s._velocity, n, *lists, fl.particle_mass, fl.rest_density,
+                                   s._density, s._alpha, s._wall_gradient, dt, divergence, SURFACE_NEIGHBOURS[s.dim],
+                                   predict, s._wall_fraction, s._fluid_gradient, s._gradient_squares, tank, dim,
+                                   table, inv_step, fl.support_radius, edges, corners, s._predicted, kick_walls,
+                                   kappa, ratio)
         if (iteration >= least and error < target and largest <= largest_allowed) \
                 or iteration >= settings.max_iterations:
             return iteration, error
-        np.divide(kappa[:n], s._density[:n], out=ratio[:n])
         pressure_kick(s._position, s._velocity, ratio, n, *lists, kick_walls, fl.particle_mass, fl.rest_density, dt)
         kappa_sum[:n] += kappa[:n]
         iteration += 1

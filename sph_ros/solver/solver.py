@@ -202,7 +202,6 @@ class Solver:
             setattr(self, name, grown(old.get(name), (cap, 3)))
         for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
                      "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
-                     "_alpha_predicted",
                      "_predicted_density", "_compression", "_scratch1", "_backup_density"):
             setattr(self, name, grown(old.get(name), cap))
         for name in ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order"):
