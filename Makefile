@@ -9,7 +9,7 @@ SOURCES := $(shell find sph_ros config -type f -not -path '*/__pycache__/*') set
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: run test build bench clean
+.PHONY: run test build bench bench-peers clean
 
 $(STAMP): requirements.txt
 	python3 -m venv $(VENV)
@@ -35,11 +35,22 @@ run: build
 	@echo "recorded: $(RUN_DIR)/tank.mcap $(RUN_DIR)/tank.rrd  (replay: install/sph_ros/lib/sph_ros/replay $(RUN_DIR)/tank.mcap; view: .venv/bin/rerun $(RUN_DIR)/tank.rrd)"
 
 test: build
-	$(VENV)/bin/ruff check sph_ros test
+	$(VENV)/bin/ruff check sph_ros test tools
 	source $(VENV)/bin/activate && source install/setup.bash && cd test && python -m pytest -q -p no:cacheprovider .
 
 bench: build
 	source $(VENV)/bin/activate && source install/setup.bash && install/sph_ros/lib/sph_ros/bench --particles 20000
+
+# sph_ros against SPlisHSPlasH 2.19 on the same dam break, in one run (its own venv: not a
+# requirement of sph_ros)
+PEERS := .peers
+$(PEERS)/.installed:
+	python3 -m venv $(PEERS)
+	$(PEERS)/bin/python -m pip install --quiet pysplishsplash==2.19
+	touch $@
+
+bench-peers: build $(PEERS)/.installed
+	source $(VENV)/bin/activate && source install/setup.bash && python tools/bench_peers.py --peer-python $(PEERS)/bin/python
 
 clean:
 	rm -rf build install log
