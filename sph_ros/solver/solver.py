@@ -106,6 +106,13 @@ def check_fluid_change(scene, fluid, changes) -> FluidParameters:
     return new
 
 
+# per-particle arrays only DFSPH (the cubic spline) or only WCSPH/PCISPH (Müller's kernels) use
+DFSPH_ARRAYS = frozenset({"_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient", "_alpha", "_kappa_density",
+                          "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio"})
+THESIS_ARRAYS = frozenset({"_velocity_est", "_accel_np", "_drift_velocity", "_volume", "_no_pressure",
+                           "_predicted_density", "_compression"})
+
+
 class Solver:
     """Weakly compressible SPH (model.md) on a scene. Not thread-safe: call from one thread.
 
@@ -160,7 +167,7 @@ class Solver:
         self.n = 0
         self._capacity = 0
         self._kappa_dt = 1.0  # s: the Δt of the DFSPH warm-start sums (zero until a first step)
-        self._gradient_factor = np.zeros(0)  # DFSPH's g_ij per list slot (dfsph.density_and_factor)
+        self._gradient_factor = np.zeros(0, np.float32)  # DFSPH's g_ij per list slot (dfsph.density_and_factor)
         self._stride = self._initial_slots  # neighbour-list slots per particle; grows when one is full
         self._next_id = 0
         self._ensure_capacity(len(points))
@@ -190,20 +197,22 @@ class Solver:
 
         def grown(old, shape, dtype=np.float64):
             new = np.zeros(shape, dtype)
-            if old is not None:
+            if old is not None and len(new):
                 new[:n] = old[:n]
             return new
 
+        # the arrays of one kernel's solvers only (a live switch never crosses kernels)
+        own = DFSPH_ARRAYS if self.scene.kernel == "cubic_spline" else THESIS_ARRAYS
+        unused = (DFSPH_ARRAYS | THESIS_ARRAYS) - own
         old = self.__dict__
         for name in ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
                      "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
-                     "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient",
-                     "_fluid_gradient"):
-            setattr(self, name, grown(old.get(name), (cap, 3)))
+                     "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient"):
+            setattr(self, name, grown(old.get(name), (0 if name in unused else cap, 3)))
         for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
                      "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
                      "_predicted_density", "_compression", "_scratch1", "_backup_density"):
-            setattr(self, name, grown(old.get(name), cap))
+            setattr(self, name, grown(old.get(name), 0 if name in unused else cap))
         for name in ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order"):
             setattr(self, name, grown(old.get(name), cap, np.int64))
         self._neighbour_list = np.zeros(cap * self._stride, np.int32)
@@ -515,7 +524,7 @@ class Solver:
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
         if cubic_spline:
             if self._gradient_factor.size != self._neighbour_list.size:
-                self._gradient_factor = np.zeros(self._neighbour_list.size)
+                self._gradient_factor = np.zeros(self._neighbour_list.size, np.float32)  # 4 B a slot suffice
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
                                      fl.support_radius, fl.particle_mass, self.kernel_sigma, fl.rest_density,
                                      *self.wall_args(), self._density, self._alpha, self._gradient_factor,
