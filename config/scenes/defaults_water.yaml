@@ -16,6 +16,7 @@ time_step:
 dfsph:
   density_error_target: 0.0005   # mean predicted compression, 0.05 %
   divergence_error_target: 0.001 # mean Dρ/Dt Δt/ρ₀, 0.1 % (Bender & Koschier 2017)
+  max_density_error: 0.01        # and no particle's predicted compression above 1 %
   min_iterations: 2              # density solve (as SPlisHSPlasH)
   divergence_min_iterations: 1   # divergence solve (as SPlisHSPlasH)
   max_iterations: 100
