@@ -85,6 +85,13 @@ class Request:
         return self._result
 
 
+# An advance may run this many periods of wall time before its next step is left out. At
+# 1.0 the water tank's last step of a 1/60 s period never fitted and the loop then idled to
+# the period's end: 10 ms simulated per 16.7 ms at rest (real-time factor 0.58 without ROS);
+# with the overrun and no idling after a cut, 0.75 (node_bench: 0.47–0.49 → 0.62–0.64).
+OVERRUN = 1.25
+
+
 class RealtimeLoop:
     """Steps ``solver`` by ``period`` s of simulated time per ``period`` s of wall time."""
 
@@ -166,7 +173,7 @@ class RealtimeLoop:
             t0 = time.perf_counter()
             sim0, steps0 = self.solver.time, self.solver.steps
             try:
-                self.solver.advance(self.period, deadline=t0 + self.period)
+                self.solver.advance(self.period, deadline=t0 + OVERRUN * self.period)
             except SimulationDiverged as exc:
                 self.set_paused(True)
                 if self.on_diverged:
@@ -179,9 +186,10 @@ class RealtimeLoop:
                 st["advances"] += 1
                 st["steps"] += self.solver.steps - steps0
                 st["step_wall"] += t1 - t0
+            cut = self.solver.time < sim0 + self.period - 1e-12  # the advance stopped at its deadline
             next_tick += self.period
             now = time.perf_counter()
-            if next_tick < now:
+            if next_tick < now or cut:
                 next_tick = now  # behind: start the next period now, never catch up
             else:
                 self._stop.wait(next_tick - now)

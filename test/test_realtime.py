@@ -39,6 +39,22 @@ class SlowSolver:
         self.steps += 1
 
 
+class SteppingSolver(SlowSolver):
+    """Advances in three steps of ``cost`` s each, stopping at the deadline as ``Solver.advance``
+    does (after a step, when the next would end past it)."""
+
+    def advance(self, duration, deadline=None):
+        self.calls.append(threading.current_thread().name)
+        for _ in range(3):
+            t0 = time.perf_counter()
+            time.sleep(self.cost)
+            self.time += duration / 3
+            self.steps += 1
+            now = time.perf_counter()
+            if deadline is not None and now + (now - t0) > deadline:
+                break
+
+
 def wait_until(cond, timeout=10):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -119,3 +135,23 @@ def test_a_state_change_is_in_the_snapshot_when_its_caller_hears_back(paused):
         assert loop.latest.sim_time == 42.0
     finally:
         loop.stop()
+
+
+def test_a_period_whose_last_step_runs_a_little_over_is_not_cut_and_never_idles():
+    """Three steps of 0.35 period each: the third ends at 1.05 periods. Before, the advance
+    stopped after two (the third would pass the period's end) and the loop then idled to it:
+    2/3 of real time. Now a step may end up to OVERRUN periods in, and after a cut advance
+    the next starts at once."""
+    period = 0.02
+    solver = SteppingSolver(cost=0.35 * period)
+    loop = RealtimeLoop(solver, period)
+    loop.start()
+    try:
+        assert wait_until(lambda: solver.steps >= 15)
+        loop.stats()
+        assert wait_until(lambda: solver.steps >= 90)
+        st = loop.stats()
+    finally:
+        loop.stop()
+    assert st["steps"] / st["advances"] > 2.9       # the whole period, not two thirds of it
+    assert 0.8 < st["sim"] / st["wall"] <= 1.0      # measured 0.93 (2 steps an advance before)
