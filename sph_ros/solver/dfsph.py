@@ -49,6 +49,13 @@ def _separation(position, i, j):
     return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
+@njit(inline="always", cache=True)
+def _factor(rho, gx, gy, gz, squares):
+    """α = ρ / (|Σ m ∇W (+ ρ₀ ∇F)|² + Σ |m ∇W|²), 0 for a lone particle (the sums zero)."""
+    denominator = gx * gx + gy * gy + gz * gz + squares
+    return rho / denominator if denominator > 0.0 else 0.0
+
+
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma, rest_density,
                        walls, tank, dim, table, inv_step, edges, corners, density, alpha, gradient_factor,
@@ -86,8 +93,7 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
         wall_gradient[i, 0], wall_gradient[i, 1], wall_gradient[i, 2] = wx, wy, wz
         wall_fraction[i] = f
         density[i] = rho
-        denominator = gx * gx + gy * gy + gz * gz + squares
-        alpha[i] = rho / denominator if denominator > 0.0 else 0.0
+        alpha[i] = _factor(rho, gx, gy, gz, squares)
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -154,11 +160,8 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, gr
             f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
             rate += rest_density * (f - wall_fraction[i]) / dt
             kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2] = wx, wy, wz
-            gx = fluid_gradient[i, 0] + rest_density * wx
-            gy = fluid_gradient[i, 1] + rest_density * wy
-            gz = fluid_gradient[i, 2] + rest_density * wz
-            denominator = gx * gx + gy * gy + gz * gz + gradient_squares[i]
-            a = density[i] / denominator if denominator > 0.0 else 0.0
+            a = _factor(density[i], fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
+                        fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
         else:
             rate += rest_density * (velocity[i, 0] * wall_gradient[i, 0] + velocity[i, 1] * wall_gradient[i, 1]
                                     + velocity[i, 2] * wall_gradient[i, 2])
