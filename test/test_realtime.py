@@ -64,21 +64,23 @@ def wait_until(cond, timeout=10):
     return False
 
 
+def window(loop, solver, first, last):
+    """The loop's figures from its solver's ``first`` to its ``last`` step."""
+    assert wait_until(lambda: solver.steps >= first)
+    loop.stats()
+    assert wait_until(lambda: solver.steps >= last)
+    return loop.stats()
+
+
 def test_slow_solver_falls_behind_without_catching_up():
     period = 0.01
     solver = SlowSolver(cost=3 * period)
     loop = RealtimeLoop(solver, period)
     loop.start()
     try:
-        assert wait_until(lambda: solver.steps >= 10)
-        loop.stats()
-        assert wait_until(lambda: solver.steps >= 25)
-        slow = loop.stats()
+        slow = window(loop, solver, 10, 25)
         solver.cost = 0.0  # the load goes away: no burst of catch-up periods follows
-        assert wait_until(lambda: solver.steps >= 40)
-        loop.stats()
-        assert wait_until(lambda: solver.steps >= 60)
-        fast = loop.stats()
+        fast = window(loop, solver, 40, 60)
     finally:
         loop.stop()
     assert slow["sim"] / slow["wall"] < 0.6          # behind: about 1/3 of real time
@@ -147,10 +149,7 @@ def test_a_period_whose_last_step_runs_a_little_over_is_not_cut_and_never_idles(
     loop = RealtimeLoop(solver, period)
     loop.start()
     try:
-        assert wait_until(lambda: solver.steps >= 15)
-        loop.stats()
-        assert wait_until(lambda: solver.steps >= 90)
-        st = loop.stats()
+        st = window(loop, solver, 15, 90)
     finally:
         loop.stop()
     assert st["steps"] / st["advances"] > 2.9       # the whole period, not two thirds of it
