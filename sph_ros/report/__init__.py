@@ -52,6 +52,13 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def machine():
+    """What a report's figures were measured on, and when."""
+    return {"cpu": platform.processor() or platform.machine(), "threads": numba.get_num_threads(),
+            "python": platform.python_version(), "numba": numba.__version__, "numpy": np.__version__,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="folder for report.md, report.json and the plots")
@@ -100,9 +107,7 @@ def main(argv=None):
     progress.step("pass costs")
     costs = pass_costs(args.quick)
     report = {"quick": args.quick, "accuracy": accuracy, "stability": stability, "pass_costs": costs,
-              "machine": {"cpu": platform.processor() or platform.machine(), "threads": numba.get_num_threads(),
-                          "python": platform.python_version(), "numba": numba.__version__,
-                          "numpy": np.__version__, "date": time.strftime("%Y-%m-%d %H:%M:%S")},
+              "machine": machine(),
               "reference": "Martin & Moyce 1952, Phil. Trans. R. Soc. A 244, 312-324, fig. 3 (n² = 2)"}
     report["plots"] = plots(accuracy, out)
     report["wall_s"] = time.perf_counter() - t0
@@ -116,8 +121,7 @@ def soak(duration, budget_s, out):
     """The water soak row (``stability.soak_case``) into out/soak.json and out/soak.md; 0 if
     it ran stable."""
     row = run_stability(soak_case(duration), budget_s)
-    row["machine"] = {"cpu": platform.processor() or platform.machine(), "threads": numba.get_num_threads(),
-                      "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    row["machine"] = machine()
     (out / "soak.json").write_text(json.dumps(row, indent=1, default=float))
     (out / "soak.md").write_text(
         f"# Water soak: {row['case']}\n\n"
