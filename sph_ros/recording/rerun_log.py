@@ -6,7 +6,8 @@ viewer, on this machine), or a viewer address such as
 (simulated seconds) and ``ros_time`` (the node clock).
 
 A long file recording is cut into segments (``tank.rrd``, ``tank.001.rrd``, …) of one
-recording id, which the viewer merges when given them together (``rerun tank*.rrd``).
+recording id, which the viewer merges when given them together (``rerun tank*.rrd``); the
+layout (blueprint) is in the first segment only.
 """
 from __future__ import annotations
 
@@ -27,6 +28,9 @@ FILE_FLUSH_TICK_S = 2.0
 # chunk, measured: 140 000 scalar chunks held 54 MB, released at close), so a file per segment
 # bounds that index: 10 min of the node's logging is about 6 000 chunks, 2.5 MB.
 SEGMENT_S = 600.0
+# Every blueprint the SDK sends (rerun-sdk 0.41, save(default_blueprint=…) or send_blueprint)
+# stays in the process: about 1 MB each, measured over 20 segments of 1200 rows, with the same
+# Blueprint object too. Hence one blueprint per recording, with its first segment.
 
 SERIES = ("realtime_factor", "dt_s", "substeps", "max_density_error", "mean_density_error",
           "kinetic_energy_j", "particles", "solver_iterations", "divergence_iterations", "density_solve_error",
@@ -104,7 +108,7 @@ class RerunLogger:
         path = Path(self.target)
         if self.segments:
             path = path.with_name(f"{path.stem}.{len(self.segments):03d}{path.suffix}")
-        self.rec.save(str(path), default_blueprint=blueprint())
+        self.rec.save(str(path), default_blueprint=None if self.segments else blueprint())
         self.segments.append(str(path))
         self._segment_started = time.monotonic()
 
