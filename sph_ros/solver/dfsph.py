@@ -205,7 +205,7 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
                 cy += g * dy
                 cz += g * dz
                 lap += volume * cubic_laplacian(r, h, sigma, dim)
-        ax, ay, az = external_acceleration(i, position, forcing)
+        ax, ay, az = external_acceleration(i, position, velocity, forcing)
         if use_viscosity:
             if walls:  # the wall at rest: v_ib = v_i
                 fx, fy, fz = wall_friction(position[i], velocity[i], tank, dim, table, inv_step)

@@ -135,13 +135,15 @@ def _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume,
 
 
 @njit(inline="always", cache=True)
-def external_acceleration(i, position, forcing):
-    """Gravity and the user's forcing on particle i, m/s².
+def external_acceleration(i, position, velocity, forcing):
+    """Gravity (or the moving frame's inertial terms) and the user's forcing on particle i, m/s².
 
-    ``forcing`` (float64[13], see ``Solver.forcing_vector``): gravity (3, m/s²),
-    body acceleration (3, m/s²), swirl angular acceleration α (rad/s²) about the
-    vertical axis through (x, y) (m), vortex centre x, y and radius (m) and
-    strength (m/s²)."""
+    ``forcing`` (float64[FORCING_SIZE], see ``Solver.forcing_vector``): gravity or −f, the
+    specific force an IMU fixed to the tank measures (3, m/s²), body acceleration (3, m/s²),
+    swirl angular acceleration (rad/s²) about the vertical axis through (x, y) (m), vortex
+    centre x, y and radius (m) and strength (m/s²), then the tank frame's angular velocity ω
+    (3, rad/s) and the IMU's position p (3, m). In the tank frame a particle at x moving at v
+    feels −f − ω × (ω × r) − 2 ω × v, r = x − p (and −α × r, given as a kick)."""
     ax = forcing[0] + forcing[3]
     ay = forcing[1] + forcing[4]
     az = forcing[2] + forcing[5]
@@ -158,7 +160,38 @@ def external_acceleration(i, position, forcing):
             w = forcing[12] * 4.0 * u * (1.0 - u) / d
             ax -= w * qy
             ay += w * qx
+    # the rotating frame: centrifugal and Coriolis accelerations (the Euler term is a kick,
+    # ``Solver.set_frame_motion``)
+    wx, wy, wz = forcing[13], forcing[14], forcing[15]
+    if wx != 0.0 or wy != 0.0 or wz != 0.0:
+        rx = position[i, 0] - forcing[16]
+        ry = position[i, 1] - forcing[17]
+        rz = position[i, 2] - forcing[18]
+        # ω × r, then ω × (ω × r) + 2 ω × v
+        cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+        vx, vy, vz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        ax -= (wy * cz - wz * cy) + 2.0 * (wy * vz - wz * vy)
+        ay -= (wz * cx - wx * cz) + 2.0 * (wz * vx - wx * vz)
+        az -= (wx * cy - wy * cx) + 2.0 * (wx * vy - wy * vx)
     return ax, ay, az
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def external_wrench(position, velocity, mass, n, forcing):
+    """Σ m a_ext and Σ x × m a_ext over the particles (N, N·m about the tank-frame origin), with
+    ``external_acceleration``: what gravity, the frame's motion and the user's forcing exert
+    on the fluid, for the momentum balance that gives the walls' share (``Solver.step``)."""
+    fx = fy = fz = tx = ty = tz = 0.0
+    for i in prange(n):
+        ax, ay, az = external_acceleration(i, position, velocity, forcing)
+        x, y, z = position[i, 0], position[i, 1], position[i, 2]
+        fx += mass * ax
+        fy += mass * ay
+        fz += mass * az
+        tx += mass * (y * az - z * ay)
+        ty += mass * (z * ax - x * az)
+        tz += mass * (x * ay - y * ax)
+    return fx, fy, fz, tx, ty, tz
 
 
 @njit(inline="always", cache=True)
@@ -173,12 +206,12 @@ def surface_tension_acceleration(surface_tension, threshold, nx, ny, nz, lap, rh
 
 
 @njit(inline="always", cache=True)
-def _acceleration(i, position, density, sums, viscosity, surface_tension, threshold,
+def _acceleration(i, position, velocity, density, sums, viscosity, surface_tension, threshold,
                   forcing, accel):
     """a_i = (f^p + f^v + f^g + f^s + f^user)/ρ_i (4.16) from the pair sums."""
     pax, pay, paz, vx, vy, vz, nx, ny, nz, lap = sums
     rho = density[i]
-    ex, ey, ez = external_acceleration(i, position, forcing)
+    ex, ey, ez = external_acceleration(i, position, velocity, forcing)
     sx, sy, sz = surface_tension_acceleration(surface_tension, threshold, nx, ny, nz, lap, rho)
     accel[i, 0] = pax + viscosity * vx / rho + ex + sx
     accel[i, 1] = pay + viscosity * vy / rho + ey + sy
@@ -205,7 +238,7 @@ def accelerations(position, velocity_est, pressure_term, volume, density, n, nei
                             use_viscosity, use_surface_tension)
             s0 += t[0]; s1 += t[1]; s2 += t[2]; s3 += t[3]; s4 += t[4]  # noqa: E702
             s5 += t[5]; s6 += t[6]; s7 += t[7]; s8 += t[8]; s9 += t[9]  # noqa: E702
-        _acceleration(i, position, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
+        _acceleration(i, position, velocity_est, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
                       viscosity, surface_tension, threshold, forcing, accel)
 
 
@@ -245,5 +278,5 @@ def all_pairs_accelerations(position, velocity_est, pressure_term, volume, densi
                                 use_viscosity, use_surface_tension)
                 s0 += t[0]; s1 += t[1]; s2 += t[2]; s3 += t[3]; s4 += t[4]  # noqa: E702
                 s5 += t[5]; s6 += t[6]; s7 += t[7]; s8 += t[8]; s9 += t[9]  # noqa: E702
-        _acceleration(i, position, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
+        _acceleration(i, position, velocity_est, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
                       viscosity, surface_tension, threshold, forcing, accel)

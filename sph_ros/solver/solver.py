@@ -29,7 +29,11 @@ INCOMPRESSIBLE = ("pcisph", "dfsph")  # pressure solved for: no equation of stat
 
 MAX_RETRIES = 6
 STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
-FORCING_LIMIT = 1.0e3     # m/s² (body, vortex) and rad/s² (swirl): as for gravity
+FORCING_LIMIT = 1.0e3     # m/s² (body, vortex, specific force) and rad/s² (swirl): as for gravity
+ANGULAR_VELOCITY_LIMIT = 100.0  # rad/s, of the tank frame
+# the Coriolis term −2ω × v turns a velocity by 2|ω|Δt per explicit step; Δt keeps that small
+ROTATION_PER_STEP = 0.1   # rad
+FORCING_SIZE = 19         # entries of ``Solver.forcing_vector``
 # a live rise of k is applied as a ramp, k growing by e every STIFFNESS_RAMP_S simulated
 # seconds: raising k at once releases the compression stored at the old k as a splash. The
 # settled default layer (k = 3, 0.35 J) set to k = 30 peaked at 35 J at once, 7.3 J with a
@@ -45,6 +49,17 @@ MAX_DENSITY_RATIO = 50.0
 REINIT_FULL = 0.97  # a kernel sum this close to ρ₀ marks a full neighbourhood (``density_reinit_steps``)
 STATE = ("position", "velocity", "accel", "density")  # what a redone step restores
 GROWTH = 1.5  # capacity grows by this factor, so droplets cost amortised O(1) per particle
+
+
+def wall_wrench(earlier, later):
+    """Force (N) and torque (N·m, about the tank-frame origin) the fluid exerted on its tank,
+    averaged between two states, each (time s, ``Solver.momenta()``, ``Solver.external_impulse``):
+    the momentum balance −(ΔP − J_ext)/Δt. The fluid's own forces (pressure, viscosity) act
+    in pairs along the line between particles and cancel, so what is left is what the walls
+    gave (their terms in the sums, contact and collision safeguard alike), and the water
+    pushes back with the opposite. Six numbers (2D: per metre of depth)."""
+    (t0, momenta0, impulse0), (t1, momenta1, impulse1) = earlier, later
+    return -((np.asarray(momenta1) - momenta0) - (np.asarray(impulse1) - impulse0)) / (t1 - t0)
 
 
 class SimulationDiverged(RuntimeError):
@@ -66,6 +81,10 @@ class Forcing:
     vortex_centre: tuple = (0.0, 0.0)          # m, (x, y)
     vortex_radius: float = 0.0                 # m
     vortex_strength: float = 0.0               # m/s², peak tangential acceleration
+    # the tank frame's motion, as an IMU fixed to it measures it; None: at rest, the scene's gravity
+    specific_force: tuple | None = None         # m/s², f = a − g (REP-145: +g up at rest)
+    angular_velocity: tuple = (0.0, 0.0, 0.0)  # rad/s, ω
+    imu_position: tuple = (0.0, 0.0, 0.0)      # m, where the IMU sits in the tank frame
 
 
 # the most compression, in multiples of the scene's PCISPH target, that PCISPH takes over from
@@ -147,6 +166,10 @@ class Solver:
         self.stiffness_target = self.fluid.stiffness  # k the ramp is heading for (m²/s²)
         self.pressure_solver = self.scene.pressure_solver
         self.forcing = Forcing()
+        # ∫ (Σ m a_ext, Σ x × m a_ext) dt over the kept steps (N·s, N·m·s): with the fluid's momenta,
+        # the walls' share of the load (``wall_wrench``); ``epoch`` counts breaks in that balance
+        self.external_impulse = np.zeros(6)
+        self.epoch = getattr(self, "epoch", -1) + 1
         self.spacing = lattice_spacing(self.fluid, self.dim, self.scene.kernel)
         fl = self.fluid
         in_sums = self.scene.walls == "volume"
@@ -372,6 +395,7 @@ class Solver:
             raise ValueError(f"positions must lie inside the tank {self._tank_text()}")
         for name, value in new.items():
             getattr(self, name)[:] = value
+        self.epoch += 1
         self.evaluate(0.0)
 
     # ------------------------------------------------------------- forcing
@@ -460,13 +484,70 @@ class Solver:
                              f"(a particle {nearest:.3g} m from its centre); drop it into empty space")
         self._ensure_capacity(self.n + len(points))
         self._append(points, velocity)
+        self.epoch += 1
         self.evaluate(0.0)
         return len(points)
 
+    def set_frame_motion(self, specific_force, angular_velocity=(0.0, 0.0, 0.0), imu_position=(0.0, 0.0, 0.0)):
+        """Move the tank frame as an IMU fixed to it (axes aligned with the tank's) measures it:
+        ``specific_force`` f = a − g m/s² (REP-145: (0, 0, +9.81) at rest) and angular velocity
+        ω rad/s, the IMU at ``imu_position`` m. The fluid then feels
+        −f − α × r − ω × (ω × r) − 2 ω × v (r = x − imu_position) in place of the scene's
+        gravity; body acceleration, swirl and vortex still add. The Euler term −α × r acts as
+        its integral over the time since the last reading, Δv = −Δω × r, given when the new ω
+        arrives: exact in momentum whatever the readings' spacing, and no α to differentiate
+        from noisy readings. |f| within ``FORCING_LIMIT``, |ω| within
+        ``ANGULAR_VELOCITY_LIMIT``; a 2D scene (x–z plane) takes f_y = 0 and ω about y only."""
+        values = [tuple(float(c) for c in v) for v in (specific_force, angular_velocity, imu_position)]
+        f, omega, where = values
+        if any(len(v) != 3 or not all(math.isfinite(c) for c in v) for v in values):
+            raise ValueError(f"frame motion needs finite 3-vectors, got f={f}, ω={omega}, IMU at {where}")
+        for name, v, limit, unit in (("specific force |f|", f, FORCING_LIMIT, "m/s²"),
+                                     ("angular velocity |ω|", omega, ANGULAR_VELOCITY_LIMIT, "rad/s")):
+            if math.hypot(*v) > limit:
+                raise ValueError(f"{name} = {math.hypot(*v):.4g} {unit} is above {limit:g} {unit}")
+        if self.dim == 2 and (f[1] != 0.0 or omega[0] != 0.0 or omega[2] != 0.0):
+            raise ValueError("a 2D scene (x–z plane) takes f_y = 0 and rotation about y only")
+        fo = self.forcing
+        if (f, omega, where) != (fo.specific_force, fo.angular_velocity, fo.imu_position):
+            self._turn_frame(omega, where)
+            fo.specific_force, fo.imu_position = f, where
+            self.evaluate(0.0)
+
+    def clear_frame_motion(self):
+        """The tank at rest again: the scene's gravity, no rotation (the water keeps its motion
+        in the room: ω's stop is a −Δω × r like any other change)."""
+        if self.forcing.specific_force is not None:
+            self._turn_frame((0.0, 0.0, 0.0), self.forcing.imu_position)
+            self.forcing.specific_force = None
+            self.evaluate(0.0)
+
+    def _turn_frame(self, omega, where):
+        """ω becomes ``omega``: the velocities relative to the frame change by −Δω × (x − p),
+        an external impulse (counted in ``external_impulse``, so not in the walls' load)."""
+        change = np.subtract(omega, self.forcing.angular_velocity)
+        self.forcing.angular_velocity = tuple(omega)
+        if not change.any() or not self.n:
+            return
+        n, m = self.n, self.fluid.particle_mass
+        kick = -np.cross(change, self._position[:n] - np.asarray(where))
+        self._velocity[:n] += kick
+        self.external_impulse += np.concatenate([m * kick.sum(0), m * np.cross(self._position[:n], kick).sum(0)])
+
     def forcing_vector(self):
+        """float64[FORCING_SIZE], laid out as ``forces.external_acceleration`` reads it."""
         f = self.forcing
-        return np.array([*self.fluid.gravity, *f.body_acceleration, f.swirl, self._centre[0],
-                         self._centre[1], *f.vortex_centre, f.vortex_radius, f.vortex_strength])
+        gravity = self.fluid.gravity if f.specific_force is None else tuple(-c for c in f.specific_force)
+        return np.array([*gravity, *f.body_acceleration, f.swirl, self._centre[0],
+                         self._centre[1], *f.vortex_centre, f.vortex_radius, f.vortex_strength,
+                         *f.angular_velocity, *f.imu_position])
+
+    def momenta(self):
+        """The fluid's momentum Σ m v (kg·m/s) and angular momentum Σ x × m v about the tank-frame
+        origin (kg·m²/s), six numbers (2D: per metre of depth)."""
+        n, m = self.n, self.fluid.particle_mass
+        v, x = self._velocity[:n], self._position[:n]
+        return np.concatenate([m * v.sum(0), m * np.cross(x, v).sum(0)])
 
     # -------------------------------------------------------------- stepping
     def evaluate(self, dt_half, continuity_dt=0.0):
@@ -568,7 +649,7 @@ class Solver:
                              fl.viscosity if use_viscosity else 0.0,
                              fl.surface_tension if use_surface_tension else 0.0, fl.surface_threshold,
                              use_viscosity, use_surface_tension,
-                             self.forcing_vector() if forcing else np.zeros(13), out)
+                             self.forcing_vector() if forcing else np.zeros(FORCING_SIZE), out)
         self.pass_seconds["forces"] += time.perf_counter() - t0
 
     def stable_time_step(self):
@@ -583,8 +664,10 @@ class Solver:
         stiffness = 0.0 if incompressible else self.fluid.stiffness
         # DFSPH's CFL is on the particle spacing (Bender & Koschier: λ d/|v|max, d the diameter)
         length = self.spacing if self.pressure_solver == "dfsph" else self.fluid.support_radius
-        return integration.stable_time_step(self.fluid.support_radius, stiffness, nu, vmax, amax,
-                                            self.scene.time_step.cfl_factor, cfl_length=length)
+        dt = integration.stable_time_step(self.fluid.support_radius, stiffness, nu, vmax, amax,
+                                          self.scene.time_step.cfl_factor, cfl_length=length)
+        omega = math.hypot(*self.forcing.angular_velocity)
+        return min(dt, ROTATION_PER_STEP / (2.0 * omega)) if omega > 0.0 else dt
 
     def _next_dt(self):
         ts = self.scene.time_step
@@ -616,8 +699,14 @@ class Solver:
             np.copyto(getattr(self, f"_backup_{name}")[:n], getattr(self, f"_{name}")[:n])
         backup_ids = self._ids[:n].copy()
         for attempt in range(MAX_RETRIES + 1):
+            # what gravity, the frame and the user's forcing exert in this step, taken at its
+            # start (as the symplectic Euler of DFSPH and PCISPH applies it; WCSPH's leap-frog
+            # averages the step's two ends, which differ only while the load changes)
+            external = np.array(forces.external_wrench(self._position, self._velocity, self.fluid.particle_mass,
+                                                       n, self.forcing_vector()))
             failure = self._try_step(dt)
             if failure is None:
+                self.external_impulse += dt * external
                 self.time += dt
                 self.steps += 1
                 self.last_dt = dt
