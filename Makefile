@@ -35,7 +35,7 @@ run: build
 	@echo "recorded: $(RUN_DIR)/tank.mcap $(RUN_DIR)/tank.rrd  (replay: install/sph_ros/lib/sph_ros/replay $(RUN_DIR)/tank.mcap; view: .venv/bin/rerun $(RUN_DIR)/tank.rrd)"
 
 test: build
-	$(VENV)/bin/ruff check sph_ros test tools
+	$(VENV)/bin/ruff check sph_ros test tools launch
 	source $(VENV)/bin/activate && source install/setup.bash && cd test && python -m pytest -q -p no:cacheprovider .
 
 bench: build

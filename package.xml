@@ -21,8 +21,15 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- pip-only, no rosdep key: mcap (MCAP writer/reader, PyPI "mcap") and rerun-sdk (Rerun
-       logging, PyPI "rerun-sdk"); requirements.txt pins them with the rest -->
+  <!-- pip-only, no rosdep key: mcap (MCAP writer/reader, PyPI "mcap"), rerun-sdk (Rerun
+       logging, PyPI "rerun-sdk") and pysplashsurf (the ~/surface mesh, PyPI "pysplashsurf");
+       requirements.txt pins them with the rest -->
+  <!-- optional, full ROS installs only (none on PyPI): the static transform on /tf_static,
+       launch/tank.launch.py and its RViz -->
+  <exec_depend>tf2_ros</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>rviz2</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <!-- pip-only test tools: rosbags (an independent MCAP/CDR reader) and ruff (lint) -->

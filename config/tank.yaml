@@ -5,9 +5,12 @@
     scene: dam_break_3d        # name in config/scenes or a path to a scene YAML (read-only)
     rate_hz: 60.0              # Hz: one period of simulated time per tick
     frame_id: tank             # tank frame: metres, z up (REP-103)
-    point_fields: [speed]      # optional fields besides x y z: density, pressure, speed, velocity
+    parent_frame: world        # static transform parent_frame -> tank on /tf_static (needs tf2_ros); "" = none
+    point_fields: [speed]      # optional fields besides x y z: density, pressure, speed, velocity, id (uint32)
     qos: reliable              # or best_effort
-    command_timeout: 0.5       # s a push or vortex command holds
+    command_timeout: 0.5       # s a push, vortex or IMU reading holds (then the scene's gravity again)
+    imu_position: [0.0, 0.0, 0.0]  # m: where the IMU of ~/imu sits in the tank frame (axes as the tank's)
+    surface_rate_hz: 10.0      # Hz of the ~/surface mesh (splashsurf); 0 = off; 3D scenes
     vortex_radius: 0.1         # m
     vortex_strength: 8.0       # m/s², peak tangential acceleration
     droplet_radius: 0.04       # m

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solver import SimulationDiverged
+from .solver.solver import wall_wrench
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,19 @@ class Snapshot:
     density_solve_error: float = 0.0  # PCISPH max / DFSPH mean predicted compression after them
     divergence_error: float = 0.0     # DFSPH mean Dρ/Dt Δt/ρ₀ after its solve
     max_compression: float = 0.0      # max ρ/ρ₀ − 1 (what a live switch to PCISPH would meet)
+    momenta: tuple = (0.0,) * 6       # Σ m v (kg·m/s), Σ x × m v (kg·m²/s): ``Solver.momenta``
+    external_impulse: tuple = (0.0,) * 6  # ``Solver.external_impulse`` (N·s, N·m·s)
+    epoch: int = 0                    # ``Solver.epoch``: the balance holds between equal epochs
+    particle_ids: np.ndarray | None = None  # each row's particle identity (uint32), stable across states
+
+    def wall_wrench(self, earlier):
+        """Force (N) and torque (N·m, about the tank-frame origin) the water exerted on the tank
+        since the ``earlier`` snapshot (``solver.wall_wrench``), or None where no balance
+        spans the two (a reset, droplet or new state between them, or no time passed)."""
+        if earlier is None or earlier.epoch != self.epoch or self.sim_time <= earlier.sim_time:
+            return None
+        return wall_wrench((earlier.sim_time, earlier.momenta, earlier.external_impulse),
+                           (self.sim_time, self.momenta, self.external_impulse))
 
     @classmethod
     def of(cls, solver, serial):
@@ -57,7 +71,8 @@ class Snapshot:
                    solver.retries, solver.dt_floor_hits, solver.pressure_solver, solver.fluid,
                    solver.kinetic_energy(), worst, mean, solver.last_iterations,
                    solver.last_divergence_iterations, solver.last_compression, solver.last_divergence_error,
-                   solver.max_compression())
+                   solver.max_compression(), tuple(solver.momenta()), tuple(solver.external_impulse),
+                   solver.epoch, solver.particle_ids.astype(np.uint32))
 
 
 class Request:

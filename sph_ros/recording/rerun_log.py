@@ -32,9 +32,12 @@ SEGMENT_S = 600.0
 # stays in the process: about 1 MB each, measured over 20 segments of 1200 rows, with the same
 # Blueprint object too. Hence one blueprint per recording, with its first segment.
 
+# the load on the tank (``~/wrench``): force N, torque N·m about the tank-frame origin
+WRENCH_SERIES = ("tank_force_x", "tank_force_y", "tank_force_z", "tank_torque_x", "tank_torque_y",
+                 "tank_torque_z")
 SERIES = ("realtime_factor", "dt_s", "substeps", "max_density_error", "mean_density_error",
           "kinetic_energy_j", "particles", "solver_iterations", "divergence_iterations", "density_solve_error",
-          "divergence_error")
+          "divergence_error", *WRENCH_SERIES)
 
 
 def colour_map(values, low=None, high=None):
@@ -65,6 +68,10 @@ def blueprint():
                                    contents=["/metrics/solver_iterations", "/metrics/divergence_iterations"]),
                 rrb.TimeSeriesView(name="pressure-solve errors",
                                    contents=["/metrics/density_solve_error", "/metrics/divergence_error"]),
+                rrb.TimeSeriesView(name="force on the tank (N)",
+                                   contents=[f"/metrics/{k}" for k in WRENCH_SERIES[:3]]),
+                rrb.TimeSeriesView(name="torque on the tank (N·m)",
+                                   contents=[f"/metrics/{k}" for k in WRENCH_SERIES[3:]]),
                 rrb.TextLogView(name="commands", origin="/events"),
             ),
             column_shares=[3, 2],
@@ -125,6 +132,13 @@ class RerunLogger:
         self._time(sim_time, ros_time_ns)
         colours = colour_map(field_values) if field_values is not None and len(field_values) else None
         self.rec.log("tank/particles", rr.Points3D(positions, radii=self.radius, colors=colours))
+
+    def log_surface(self, sim_time, ros_time_ns, vertices, triangles):
+        """The water surface (``sph_ros.surface``) as a mesh."""
+        self._time(sim_time, ros_time_ns)
+        self.rec.log("tank/surface", rr.Mesh3D(vertex_positions=np.asarray(vertices, np.float32),
+                                               triangle_indices=np.asarray(triangles, np.uint32),
+                                               albedo_factor=[40, 115, 215, 200]))
 
     def log_series(self, sim_time, ros_time_ns, values):
         self._time(sim_time, ros_time_ns)

@@ -3,6 +3,7 @@
     node_bench --particles 5000 20000 50000 --seconds 10
     node_bench --particles 20000 --recorders none mcap-zstd mcap-lz4 mcap-none rerun all
     node_bench --soak 3600 --recorders all --out runs/soak    # memory over an hour of recording
+    node_bench --particles 4536 --surface-rates 0 10          # the ~/surface mesh off and on
 
 
 For each size it writes a scene scaled from ``--scene`` to about that many
@@ -11,7 +12,8 @@ subscriber in this process: the achieved publish rate, the end-to-end latency
 (receive time − header stamp, one machine, one clock), the node's own figures
 from /diagnostics (publish time per message, step time, real-time factor) and
 the node's CPU use. With ``--recorders`` it also runs each recorder set-up and
-reports the recorded file sizes per minute. Prints one JSON object per run and
+reports the recorded file sizes per minute, and with ``--surface-rates`` each
+``surface_rate_hz`` (the meshes received per second beside the clouds). Prints one JSON object per run and
 a summary table. ``--soak SECONDS`` instead runs the scene as written for that
 long and samples the node's resident memory: one JSON object with the samples
 and the growth rate over the second half (least squares, MB/h).
@@ -35,6 +37,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import Marker
 
 from ..bench import scene_with_particles
 from ..scene import resolve_scene_path
@@ -76,7 +79,7 @@ def recorder_args(name, directory):
 def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
     proc = subprocess.Popen([exe, "--ros-args", "-p", f"scene:={scene_path}", *extra_args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
-    arrivals, latencies, diags = [], [], []
+    arrivals, latencies, diags, surfaces = [], [], [], []
 
     def on_cloud(msg):
         now = time.time()
@@ -85,14 +88,15 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
 
     qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
     subs = [node.create_subscription(PointCloud2, "/tank/particles", on_cloud, qos),
-            node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)]
+            node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10),
+            node.create_subscription(Marker, "/tank/surface", lambda m: surfaces.append(time.monotonic()), 5)]
     try:
         end = time.monotonic() + 300
         while not arrivals and time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         if not arrivals:
             raise RuntimeError(f"no cloud from {exe} within 300 s")
-        arrivals.clear(), latencies.clear(), diags.clear()
+        arrivals.clear(), latencies.clear(), diags.clear(), surfaces.clear()
         cpu = psutil.Process(proc.pid)
         cpu.cpu_percent()
         sizes0 = [f.stat().st_size if f.exists() else 0 for f in files]
@@ -116,7 +120,8 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
             "latency_ms_median": 1e3 * lat[len(lat) // 2], "latency_ms_p95": 1e3 * lat[int(0.95 * len(lat))],
             "publish_ms_per_message": mean("publish_ms"), "step_ms_per_tick": mean("step_ms"),
             "realtime_factor": mean("realtime_factor"), "node_publish_rate_hz": mean("publish_rate_hz"),
-            "node_cpu_percent": cpu_percent, "window_s": window,
+            "node_cpu_percent": cpu_percent, "window_s": window, "surface_rate_hz": len(surfaces) / window,
+            "surface_ms": mean("surface_ms") if values and "surface_ms" in values[0] else None,
             "recorded_mb_per_minute": {f.suffix[1:]: g / window * 60 / 1e6 for f, g in zip(files, grown)},
             "recorder_dropped": mean("recorder_dropped") if values and "recorder_dropped" in values[0] else 0.0}
 
@@ -181,6 +186,8 @@ def main(argv=None):
     p.add_argument("--seconds", type=float, default=10.0, help="measuring window per size")
     p.add_argument("--recorders", nargs="+", default=["none"], choices=sorted(RECORDERS),
                    help="recorder set-ups to compare (each a separate run)")
+    p.add_argument("--surface-rates", type=float, nargs="+", metavar="HZ",
+                   help="surface_rate_hz values to compare (each a separate run); default: the node's")
     p.add_argument("--soak", type=float, metavar="SECONDS",
                    help="run the scene as written this long per recorder set-up, sampling the node's memory")
     p.add_argument("--decimation", type=int, nargs=2, default=(6, 12), metavar=("MCAP", "RERUN"),
@@ -211,20 +218,23 @@ def main(argv=None):
         for n in args.particles:
             scene_file = scaled_scene_file(args.scene, n, tmp)
             for name in args.recorders:
-                extra, files = recorder_args(name, tmp)
-                row = {"scene": args.scene, "target_particles": n, "recorders": name,
-                       **measure(exe, scene_file, args.seconds, node, extra, files)}
-                print(json.dumps(row), flush=True)
-                rows.append(row)
+                for rate in args.surface_rates or [None]:
+                    extra, files = recorder_args(name, tmp)
+                    if rate is not None:
+                        extra += ["-p", f"surface_rate_hz:={rate}"]
+                    row = {"scene": args.scene, "target_particles": n, "recorders": name,
+                           "surface_rate_set": rate, **measure(exe, scene_file, args.seconds, node, extra, files)}
+                    print(json.dumps(row), flush=True)
+                    rows.append(row)
     node.destroy_node()
     rclpy.try_shutdown()
     print(f"{'particles':>9} {'recorders':>10} {'rate Hz':>8} {'publish ms':>10} {'latency ms':>10} "
-          f"{'p95 ms':>7} {'RTF':>5} {'CPU %':>6}  MB/min")
+          f"{'p95 ms':>7} {'RTF':>5} {'CPU %':>6} {'mesh Hz':>7}  MB/min")
     for r in rows:
         sizes = ", ".join(f"{k} {v:.0f}" for k, v in r["recorded_mb_per_minute"].items())
         print(f"{r['particles']:9d} {r['recorders']:>10} {r['received_rate_hz']:8.1f} "
               f"{r['publish_ms_per_message']:10.2f} {r['latency_ms_median']:10.2f} {r['latency_ms_p95']:7.2f} "
-              f"{r['realtime_factor']:5.2f} {r['node_cpu_percent']:6.0f}  {sizes}")
+              f"{r['realtime_factor']:5.2f} {r['node_cpu_percent']:6.0f} {r['surface_rate_hz']:7.1f}  {sizes}")
     return 0
 
 

@@ -80,6 +80,10 @@ class Recorder:
         if self.rerun is not None:
             self._put(("series", sim_time, ros_time_ns, values))
 
+    def surface(self, sim_time, ros_time_ns, vertices, triangles):
+        if self.rerun is not None:
+            self._put(("surface", sim_time, ros_time_ns, vertices, triangles))
+
     def event(self, sim_time, ros_time_ns, text):
         if self.rerun is not None:
             self._put(("event", sim_time, ros_time_ns, text))
@@ -122,6 +126,8 @@ class Recorder:
             self.rerun.log_particles(snap.sim_time, stamp, snap.positions, values)
         elif kind == "series":
             self.rerun.log_series(*item[1:])
+        elif kind == "surface":
+            self.rerun.log_surface(*item[1:])
         elif kind == "event":
             self.rerun.log_event(*item[1:])
 

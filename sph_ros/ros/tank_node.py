@@ -13,6 +13,13 @@ and reports comes from snapshots. Topics (relative to the node, so
   swirl (rad/s²); holds for ``command_timeout`` like cmd_vel
 - ``~/vortex`` geometry_msgs/Point (x, y in the tank frame): stir from above
 - ``~/droplet`` geometry_msgs/Point: add a droplet there
+- ``~/imu`` sensor_msgs/Imu: the tank frame moves as an IMU fixed to it measures (REP-145:
+  specific force and angular velocity, axes of the tank frame), in place of the scene's
+  gravity; holds for ``command_timeout``
+- ``~/wrench`` geometry_msgs/WrenchStamped: force and torque (about the frame's origin) the
+  water exerts on the tank, one per new state
+- ``~/surface`` visualization_msgs/Marker TRIANGLE_LIST: the water surface (splashsurf), at
+  ``surface_rate_hz`` on a thread of its own, 3D scenes
 - services ``~/reset`` (std_srvs/Trigger) and ``~/pause`` (std_srvs/SetBool)
 """
 from __future__ import annotations
@@ -26,7 +33,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import Point, Twist
+from geometry_msgs.msg import Point, Twist, WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterEvent, ParameterType, SetParametersResult)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -37,7 +44,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import PointCloud2
+from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
@@ -45,13 +52,16 @@ from visualization_msgs.msg import Marker
 from ..realtime import RealtimeLoop
 from ..recording.bag import Qos
 from ..scene import PRESSURE_SOLVERS, load_scene
+from ..surface import SurfaceWorker
 from ..solver import FLUID_PARAMETERS, Solver
 from ..solver.solver import check_fluid_change, check_pressure_solver
 from . import messages
+from ..recording.rerun_log import WRENCH_SERIES
 from .recorder import Recorder
 
 LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
 WARN_PERIOD_S = 2.0      # rate limit of the warnings about refused commands
+IMU_LIMITS = (1000.0, 100.0)  # |f| m/s² and |ω| rad/s an IMU reading may report (the solver's limits)
 SERVICE_TIMEOUT_S = 10.0  # how long ~/reset waits for the solver thread
 # string parameters and the values they accept
 CHOICES = {"qos": ("reliable", "best_effort"), "pressure_solver": PRESSURE_SOLVERS,
@@ -124,11 +134,13 @@ class TankNode(Node):
             f"solver ready in {time.perf_counter() - t0:.1f} s")
 
         self._last_warn = {}
-        self._push_until = self._vortex_until = math.inf  # inf: nothing to lapse
+        self._push_until = self._vortex_until = self._imu_until = math.inf  # inf: nothing to lapse
+        self._wrench_from = None  # the snapshot the next wrench is balanced from
         self._published_serial, self._stamp = None, None
         self._safeguards_seen = 0
         self._diverged = False
         self._publish_wall, self._publishes, self._clouds_seen = 0.0, 0, 0
+        self._last_wrench = ()
         self.loop = RealtimeLoop(solver, 1.0 / self.get_parameter("rate_hz").value,
                                  on_diverged=self._on_diverged)
 
@@ -143,13 +155,17 @@ class TankNode(Node):
         self.cloud_pub = self.create_publisher(PointCloud2, "~/particles", cloud_qos)
         self.marker_pub = self.create_publisher(Marker, "~/tank_marker", latched)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.wrench_pub = self.create_publisher(WrenchStamped, "~/wrench", 10)
+        self.surface_pub = self.create_publisher(Marker, "~/surface", 2)
         subs = [self.create_subscription(Twist, "~/push", self._on_push, 10),
                 self.create_subscription(Point, "~/vortex", self._on_vortex, 10),
-                self.create_subscription(Point, "~/droplet", self._on_droplet, 10)]
+                self.create_subscription(Point, "~/droplet", self._on_droplet, 10),
+                self.create_subscription(Imu, "~/imu", self._on_imu, 50)]
         # commands are recorded under the names they arrived on (remapping included)
         self._command_topic = {msg_type: sub.topic_name for msg_type, sub in
-                               zip(("push", "vortex", "droplet"), subs)}
+                               zip(("push", "vortex", "droplet", "imu"), subs)}
         self._start_recorders(scene, reliability, subs)
+        self._broadcast_tank_frame(fid)
         marker = messages.tank_marker(scene.tank_size, self._header(), scene.dim)
         self.marker_pub.publish(marker)
         self.recorder.message(self.marker_pub.topic_name, serialize_message(marker))
@@ -168,8 +184,35 @@ class TankNode(Node):
         self._timer = self.create_timer(0.5 * self.loop.period, self._publish, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
         self.loop.start()
+        self.surface = None
+        rate = self.get_parameter("surface_rate_hz").value
+        if rate > 0 and scene.dim == 3:
+            self.surface = SurfaceThread(self, rate)
+        elif rate > 0:
+            self.get_logger().info("~/surface is off: a 2D scene has no surface mesh")
+
+    def _broadcast_tank_frame(self, frame_id):
+        """parent_frame → tank, identity, on /tf_static, if tf2_ros is there to do it."""
+        parent = self.get_parameter("parent_frame").value
+        if not parent:
+            return
+        try:
+            from geometry_msgs.msg import TransformStamped
+            from tf2_ros.static_transform_broadcaster import StaticTransformBroadcaster
+        except ImportError:
+            self.get_logger().info(f"no /tf_static {parent} → {frame_id}: tf2_ros is not importable (ROS from "
+                                   f"PyPI has none); set the viewer's fixed frame to '{frame_id}'")
+            return
+        t = TransformStamped()
+        t.header = self._header()
+        t.header.frame_id, t.child_frame_id = parent, frame_id
+        t.transform.rotation.w = 1.0
+        self._tf_static = StaticTransformBroadcaster(self)
+        self._tf_static.sendTransform(t)
 
     def destroy_node(self):
+        if self.surface is not None:
+            self.surface.stop()
         self.loop.stop()
         self.recorder.close()
         return super().destroy_node()
@@ -183,10 +226,12 @@ class TankNode(Node):
         topics = [(self.cloud_pub.topic_name, "sensor_msgs/msg/PointCloud2", cloud_qos),
                   (self.marker_pub.topic_name, "visualization_msgs/msg/Marker",
                    Qos(durability="transient_local", depth=1)),
-                  (self.diag_pub.topic_name, "diagnostic_msgs/msg/DiagnosticArray", Qos())]
+                  (self.diag_pub.topic_name, "diagnostic_msgs/msg/DiagnosticArray", Qos()),
+                  (self.wrench_pub.topic_name, "geometry_msgs/msg/WrenchStamped", Qos()),
+                  (self.surface_pub.topic_name, "visualization_msgs/msg/Marker", Qos(depth=2))]
         topics += [(sub.topic_name, type_name, Qos()) for sub, type_name in
                    zip(subscriptions, ("geometry_msgs/msg/Twist", "geometry_msgs/msg/Point",
-                                       "geometry_msgs/msg/Point"))]
+                                       "geometry_msgs/msg/Point", "sensor_msgs/msg/Imu"))]
         topics.append(("/parameter_events", "rcl_interfaces/msg/ParameterEvent", Qos(depth=1000)))
         for topic, type_name, qos in topics:
             self.recorder.add_topic(topic, type_name, qos)
@@ -228,6 +273,10 @@ class TankNode(Node):
             type=ParameterType.PARAMETER_STRING_ARRAY,
             description=f"optional per-particle fields besides x y z, any of "
                         f"{sorted(messages.POINT_FIELDS)}; [''] for none"))
+        d("parent_frame", "world", ParameterDescriptor(
+            type=text, read_only=True,
+            description="frame the tank hangs from: a static identity transform parent_frame → frame_id on "
+                        "/tf_static where tf2_ros is importable (full ROS installs); empty = none"))
         d("qos", "reliable", ParameterDescriptor(
             type=text, read_only=True,
             description="reliability of ~/particles: reliable (also serves best-effort "
@@ -237,6 +286,12 @@ class TankNode(Node):
         d("vortex_strength", 8.0, _float_descriptor("peak tangential acceleration of a vortex, m/s²",
                                                     0.0, 1000.0))
         d("droplet_radius", 0.04, _float_descriptor("radius of a droplet, m", 0.005, 1.0))
+        d("surface_rate_hz", 10.0, _float_descriptor(
+            "rate of the ~/surface mesh (splashsurf, in a process of its own), Hz; 0 = off; 3D scenes",
+            0.0, 60.0, read_only=True))
+        d("imu_position", [0.0, 0.0, 0.0], ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+            description="where the IMU of ~/imu sits in the tank frame, m (x, y, z; its axes are the tank's)"))
         d("pressure_solver", scene.pressure_solver, ParameterDescriptor(
             type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), Müller et al. 2003) or pcisph "
                                    "(Solenthaler & Pajarola 2009) on kernel mueller2003, dfsph (Bender & "
@@ -266,7 +321,7 @@ class TankNode(Node):
         return scene
 
     def _checked_names(self):
-        return [*CHOICES, "point_fields", *LIVE_FLUID]
+        return [*CHOICES, "point_fields", "imu_position", *LIVE_FLUID]
 
     def _fluid_values(self):
         return {name: self.get_parameter(name).value for name in LIVE_FLUID}
@@ -288,6 +343,8 @@ class TankNode(Node):
                     messages.check_point_fields([f for f in value if f])
                 except ValueError as exc:
                     return str(exc)
+            if name == "imu_position" and (len(value) != 3 or not all(math.isfinite(c) for c in value)):
+                return f"imu_position must be 3 finite numbers (m), got {list(value)}"
         changes = {}
         for name in LIVE_FLUID:
             if name in values:
@@ -377,6 +434,23 @@ class TankNode(Node):
                                    f"{msg.z:.3f}); {s.n} particles")
         self._submit_command("droplet", drop)
 
+    def _on_imu(self, msg):
+        """The tank frame's motion from an IMU reading (REP-145, axes of the tank frame);
+        ``Solver.set_frame_motion`` says how the water feels it."""
+        f = (msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z)
+        omega = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
+        self.recorder.message(self._command_topic["imu"], serialize_message(msg))
+        if not all(math.isfinite(c) for c in f + omega):
+            return self._refuse("imu", f"non-finite reading f={f} ω={omega}")
+        if math.hypot(*f) > IMU_LIMITS[0] or math.hypot(*omega) > IMU_LIMITS[1]:
+            return self._refuse("imu", f"|f| = {math.hypot(*f):.4g} m/s² or |ω| = {math.hypot(*omega):.4g} "
+                                f"rad/s is above {IMU_LIMITS[0]:g} m/s² / {IMU_LIMITS[1]:g} rad/s")
+        if self.scene.dim == 2:  # the x–z plane: f_y and rotation about x, z have no place in it
+            f, omega = (f[0], 0.0, f[2]), (0.0, omega[1], 0.0)
+        where = tuple(self.get_parameter("imu_position").value)
+        self._submit_command("imu", lambda s: s.set_frame_motion(f, omega, where))
+        self._imu_until = time.monotonic() + self.get_parameter("command_timeout").value
+
     def _on_reset(self, request, response):
         """Back to the scene's start with every parameter kept (fluid and pressure solver);
         waits for the solver thread in the services' own callback group, and answers a
@@ -391,7 +465,7 @@ class TankNode(Node):
         except Exception as exc:  # a time-out or a refusal: the node runs on
             response.success, response.message = False, f"reset failed: {exc}"
             return response
-        self._push_until = self._vortex_until = math.inf
+        self._push_until = self._vortex_until = self._imu_until = math.inf
         if self._diverged:  # the loop paused itself on divergence; the reset state is fine
             self._diverged = False
             self.loop.set_paused(False)
@@ -416,6 +490,9 @@ class TankNode(Node):
         if now > self._vortex_until:
             self._vortex_until = math.inf
             self.loop.submit(lambda s: s.clear_vortex())
+        if now > self._imu_until:  # no IMU for command_timeout: the scene's gravity again
+            self._imu_until = math.inf
+            self.loop.submit(lambda s: s.clear_frame_motion())
 
     def _publish(self):
         """Publish the latest state if it is new (each state once, stamped when first seen)."""
@@ -430,7 +507,19 @@ class TankNode(Node):
         self.cloud_pub.publish(cloud)
         self._publishes += 1
         self._record_cloud(cloud, snap)
+        self._publish_wrench(snap)
         self._publish_wall += time.perf_counter() - t0
+
+    def _publish_wrench(self, snap):
+        """The load on the tank since the last published state (momentum balance,
+        ``Snapshot.wall_wrench``); none across a reset or droplet."""
+        wrench, self._wrench_from = snap.wall_wrench(self._wrench_from), snap
+        if wrench is None:
+            return
+        msg = messages.wrench(wrench, self._header(self._stamp))
+        self.wrench_pub.publish(msg)
+        self.recorder.message(self.wrench_pub.topic_name, serialize_message(msg))
+        self._last_wrench = wrench
 
     def _record_cloud(self, cloud, snap):
         self._clouds_seen += 1
@@ -444,7 +533,8 @@ class TankNode(Node):
                 "max_density_error": snap.max_density_error, "mean_density_error": snap.mean_density_error,
                 "kinetic_energy_j": snap.kinetic_energy, "solver_iterations": snap.iterations,
                 "divergence_iterations": snap.divergence_iterations,
-                "density_solve_error": snap.density_solve_error, "divergence_error": snap.divergence_error})
+                "density_solve_error": snap.density_solve_error, "divergence_error": snap.divergence_error,
+                **dict(zip(WRENCH_SERIES, self._last_wrench))})
 
     def _publish_diagnostics(self):
         st, snap = self.loop.stats(), self.loop.latest
@@ -475,12 +565,70 @@ class TankNode(Node):
                   "surface_tension": snap.fluid.surface_tension, "stiffness": snap.fluid.stiffness,
                   "steps_redone": snap.steps_redone,
                   "dt_min_hits": snap.dt_min_hits, "recorder_dropped": self.recorder.dropped}
+        if self.surface is not None:
+            values.update(self.surface.figures())
         self._publish_wall, self._publishes = 0.0, 0
         diag = messages.diagnostics(self._header(), self._status_name, level, message, values)
         self.diag_pub.publish(diag)
         self.recorder.message(self.diag_pub.topic_name, serialize_message(diag))
         self.recorder.series(snap.sim_time, self.get_clock().now().nanoseconds,
                              {"realtime_factor": rtf, "substeps": values["substeps_per_period"]})
+
+
+class SurfaceThread:
+    """Publishes the water surface of the latest state at ``rate`` Hz. splashsurf runs in a
+    process of its own (``SurfaceWorker``): it holds Python's lock while it works, which in
+    this process would stall the publisher. A late mesh skips ahead to the latest state."""
+
+    def __init__(self, node, rate):
+        self.node, self.period = node, 1.0 / rate
+        scene = node.scene
+        self._args = (scene.fluid.particle_radius(scene.dim), scene.fluid.rest_density, scene.tank_size)
+        self._stop = threading.Event()
+        self._count, self._seconds, self._since, self._failed = 0, 0.0, time.monotonic(), False
+        self._worker = SurfaceWorker()
+        self._thread = threading.Thread(target=self._run, name="sph_ros-surface", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        serial, recorded = None, 0
+        deadline = time.monotonic()
+        while not self._stop.wait(max(0.0, deadline - time.monotonic())):
+            deadline = max(deadline + self.period, time.monotonic())
+            snap = self.node.loop.latest
+            if snap.serial == serial:
+                continue
+            serial = snap.serial
+            t0 = time.perf_counter()
+            try:
+                vertices, triangles = self._worker.submit(snap.positions, *self._args).result(timeout=30)
+            except Exception as exc:  # a worker that died or hung: say so once, the node runs on
+                if not self._stop.is_set() and not self._failed:
+                    self._failed = True
+                    self.node.get_logger().error(f"surface reconstruction failed: {exc!r}")
+                continue
+            stamp = self.node.get_clock().now()
+            data = messages.surface_marker(vertices, triangles, self.node._header(stamp.to_msg()))
+            self.node.surface_pub.publish(data)
+            recorded += 1
+            if recorded % self.node.get_parameter("mcap_decimation").value == 0:
+                self.node.recorder.message(self.node.surface_pub.topic_name, data)
+            self.node.recorder.surface(snap.sim_time, stamp.nanoseconds, vertices, triangles)
+            self._count += 1
+            self._seconds += time.perf_counter() - t0
+
+    def figures(self):
+        """The surface's rate (Hz) and milliseconds a mesh since the last call (/diagnostics)."""
+        now = time.monotonic()
+        out = {"surface_rate_hz": self._count / max(now - self._since, 1e-9),
+               "surface_ms": 1e3 * self._seconds / max(self._count, 1)}
+        self._count, self._seconds, self._since = 0, 0.0, now
+        return out
+
+    def stop(self):
+        self._stop.set()
+        self._worker.close()
+        self._thread.join(5.0)
 
 
 def run(stop, args=None):

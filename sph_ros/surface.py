@@ -1,0 +1,74 @@
+"""The water's surface as a triangle mesh, reconstructed from the particles with splashsurf.
+
+splashsurf (Löschner et al., pysplashsurf on PyPI) interpolates the particles' colour
+field with its SPH kernel on a grid and runs marching cubes on its iso-surface. Its parameters
+are in multiples of the particle radius r (half the rest spacing here): smoothing length 2 r
+(compact support 4 r, two spacings, the water model's own support), cubes of r and the iso
+value 0.6, splashsurf's recommendation. Water against a wall reaches the wall: the mesh's
+vertices are clamped to the tank box, which flattens the part beyond the wall onto it and
+keeps the mesh closed. Measured on the rest lattice of hydrostatic_3d_water (1944 particles):
+closed, enclosed volume 0.983 N m/ρ₀, 21 ms on one thread.
+
+splashsurf holds Python's lock while it works (50 ms of 5000 particles blocked every other
+thread of the process in a probe), so ``SurfaceWorker`` runs it in a process of its own.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import signal
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+SMOOTHING_LENGTH = 2.0   # × particle radius
+CUBE_SIZE = 1.0          # × particle radius
+ISO_VALUE = 0.6
+
+
+def reconstruct(positions, particle_radius, rest_density, tank_size):
+    """Vertices (k, 3) float64 m and triangles (t, 3) int64 of the surface of the particles at
+    ``positions`` (n, 3) m of radius ``particle_radius`` m, clamped to [0, ``tank_size``]."""
+    import pysplashsurf
+    positions = np.ascontiguousarray(positions, np.float64)
+    if len(positions) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    mesh, _ = pysplashsurf.reconstruction_pipeline(
+        positions, particle_radius=float(particle_radius), rest_density=float(rest_density),
+        smoothing_length=SMOOTHING_LENGTH, cube_size=CUBE_SIZE, iso_surface_threshold=ISO_VALUE,
+        multi_threading=False)
+    vertices = np.clip(np.asarray(mesh.mesh.vertices, np.float64), 0.0, np.asarray(tank_size, float))
+    return vertices, np.asarray(mesh.mesh.triangles, np.int64)
+
+
+def enclosed_volume(vertices, triangles):
+    """Volume (m³) a closed, outward-oriented triangle mesh encloses (divergence theorem)."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def open_edges(triangles):
+    """Edges not shared by exactly two triangles: 0 for a closed mesh."""
+    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return int((counts != 2).sum())
+
+
+def _quiet():
+    """The worker leaves SIGINT and SIGTERM to its parent, which shuts it down."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+class SurfaceWorker:
+    """``reconstruct`` in a process of its own (spawned: no threads or ROS state inherited)."""
+
+    def __init__(self):
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_quiet)
+
+    def submit(self, positions, particle_radius, rest_density, tank_size):
+        """A future of (vertices, triangles)."""
+        return self._pool.submit(reconstruct, np.asarray(positions, np.float64), particle_radius, rest_density,
+                                 tuple(tank_size))
+
+    def close(self):
+        self._pool.shutdown(wait=False, cancel_futures=True)

@@ -1,0 +1,171 @@
+"""The tank on a robot over real DDS: ~/imu drives the tank frame, ~/wrench reports the load
+on the tank, ~/surface draws the water (a node of water, DFSPH, probed from outside)."""
+import time
+
+import numpy as np
+import pytest
+
+from rosgraph import call, output, spin_until, start, stop, ROOT
+
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import Imu, PointCloud2  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import Marker  # noqa: E402
+
+from sph_ros.ros.messages import decode_cloud  # noqa: E402
+from sph_ros.scene import load_scene  # noqa: E402
+from sph_ros.surface import enclosed_volume, open_edges  # noqa: E402
+
+SPIN = load_scene(str(ROOT / "test" / "scenes" / "spin_3d_water.yaml"))
+TANK = np.array(SPIN.tank_size)
+MASS = 300 * SPIN.fluid.particle_mass  # kg: the scene's 11 × 11 × 3 lattice (asserted below)
+G = -SPIN.fluid.gravity[2]
+
+
+class RobotProbe:
+    def __init__(self, name):
+        self.node = Node(name)
+        self.wrenches, self.clouds, self.surfaces = [], [], []
+        self.node.create_subscription(WrenchStamped, "/tank/wrench", self.wrenches.append, 100)
+        self.node.create_subscription(PointCloud2, "/tank/particles", self.clouds.append, 10)
+        self.node.create_subscription(Marker, "/tank/surface", self.surfaces.append, 10)
+        self.imu = self.node.create_publisher(Imu, "/tank/imu", 10)
+        self.reset_client = self.node.create_client(Trigger, "/tank/reset")
+
+    def until(self, cond, timeout=20):
+        return spin_until(self.node, cond, timeout)
+
+    def drive(self, seconds, f=(0.0, 0.0, G), omega=(0.0, 0.0, 0.0), rate=100.0):
+        """Publish the IMU reading (f, ω) at ``rate`` Hz for ``seconds``, spinning meanwhile."""
+        msg = Imu()
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = f
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = omega
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+            self.imu.publish(msg)
+            spin_until(self.node, lambda: False, 1.0 / rate)
+
+    def mean_force(self, last):
+        """Mean force (N) of the last ``last`` wrenches."""
+        w = self.wrenches[-last:]
+        return np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z] for m in w]).mean(0)
+
+    def cloud(self):
+        self.clouds.clear()
+        assert self.until(lambda: self.clouds, 10)
+        points, names = decode_cloud(self.clouds[-1])
+        return points, names
+
+    def reset(self):
+        assert call(self.node, self.reset_client, Trigger.Request()).success
+
+
+@pytest.fixture(scope="module")
+def robot(ros):
+    proc = start("tank", "-p", f"scene:={ROOT / 'test' / 'scenes' / 'spin_3d_water.yaml'}",
+                 "-p", "point_fields:=[velocity,id]", "-p", "command_timeout:=0.5",
+                 "-p", f"imu_position:=[{TANK[0] / 2},{TANK[1] / 2},0.0]", "-p", "surface_rate_hz:=0.0")
+    probe = RobotProbe("robot_probe")
+    assert probe.until(lambda: len(probe.wrenches) > 30, 180), "no wrench within 180 s:\n" + output(proc)
+    yield proc, probe
+    probe.node.destroy_node()
+    assert stop(proc) == 0, output(proc)
+
+
+def test_the_wrench_at_rest_is_the_weight(robot):
+    proc, probe = robot
+    probe.reset()
+    points, names = probe.cloud()
+    assert len(points) == 300 and names == ["x", "y", "z", "vx", "vy", "vz", "id"]
+    ids = points[:, names.index("id")].view(np.uint32)
+    assert sorted(ids.tolist()) == list(range(300))  # each particle once, by its identity
+    probe.wrenches.clear()
+    assert probe.until(lambda: len(probe.wrenches) >= 60, 10)
+    msg = probe.wrenches[-1]
+    assert msg.header.frame_id == "tank"
+    force = probe.mean_force(60)
+    assert np.linalg.norm(force - (0, 0, -MASS * G)) < 0.01 * MASS * G, force
+    torque = np.array([[m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z] for m in probe.wrenches[-60:]]).mean(0)
+    weight_torque = np.cross(points[:, :3].mean(0), (0, 0, -MASS * G))
+    assert np.linalg.norm(torque - weight_torque) < 0.01 * np.linalg.norm(weight_torque), torque
+
+
+def test_an_accelerating_tank_tilts_the_water_and_pushes_back(robot):
+    """An IMU reading f = (3, 0, g): the tank accelerates along +x, the water leans to −x and
+    the tank carries −M·3 N along x besides the weight (mean over the last 2 s of 4 s)."""
+    proc, probe = robot
+    probe.reset()
+    x_before = probe.cloud()[0][:, 0].mean()
+    probe.wrenches.clear()
+    probe.drive(4.0, f=(3.0, 0.0, G))
+    points, _ = probe.cloud()
+    assert points[:, 0].mean() < x_before - 0.01
+    n = round(len(probe.wrenches) / 2)
+    force = probe.mean_force(n)
+    assert force[0] == pytest.approx(-3.0 * MASS, rel=0.1), force
+    assert force[2] == pytest.approx(-MASS * G, rel=0.03), force
+    # no IMU for command_timeout: the scene's gravity again, the water levels out
+    spin_until(probe.node, lambda: False, 3.0)
+    assert abs(probe.mean_force(60)[0]) < 0.5 * MASS
+
+
+def test_a_spinning_tank_spins_the_water_up(robot):
+    """ω = 2 rad/s about the vertical through the IMU (the tank's centre): the water, at rest in
+    the room, turns against ω in the tank frame at first, then the tank takes it along."""
+    proc, probe = robot
+    probe.reset()
+    centre = np.array([TANK[0] / 2, TANK[1] / 2, 0.0])
+
+    def relative_spin():
+        p, names = probe.cloud()
+        r, v = p[:, :3] - centre, p[:, [names.index(k) for k in ("vx", "vy", "vz")]]
+        return (r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0]).sum() / (r[:, 0] ** 2 + r[:, 1] ** 2).sum()
+
+    probe.drive(0.1, omega=(0.0, 0.0, 2.0))
+    early = relative_spin()  # rad/s: the mean angular velocity relative to the tank
+    assert -2.0 < early < -0.4
+    probe.drive(3.0, omega=(0.0, 0.0, 2.0))
+    later = relative_spin()
+    assert early < later and abs(later) < 0.5 * abs(early)  # spun up towards the tank's ω
+
+
+def test_bad_imu_readings_are_refused_and_change_nothing(robot):
+    proc, probe = robot
+    probe.reset()
+    refusals = output(proc).count("imu refused")
+    probe.drive(0.3, f=(float("nan"), 0.0, G))
+    probe.drive(0.3, f=(2000.0, 0.0, 0.0))
+    probe.drive(0.3, omega=(0.0, 0.0, 150.0))
+    assert probe.until(lambda: output(proc).count("imu refused") >= refusals + 2, 5)
+    # rate-limited: one warning per kind of refusal, not one per message (90 were sent)
+    assert output(proc).count("imu refused") <= refusals + 3
+    probe.wrenches.clear()
+    assert probe.until(lambda: len(probe.wrenches) >= 30, 10)
+    force = probe.mean_force(30)
+    assert np.linalg.norm(force - (0, 0, -MASS * G)) < 0.03 * MASS * G, force
+
+
+def test_the_surface_encloses_the_water(ros):
+    """~/surface on the settled water at rest (hydrostatic_3d_water, DFSPH): triangles, inside
+    the tank box, closed, and enclosing N m/ρ₀ within 5 %."""
+    scene = load_scene("hydrostatic_3d_water")
+    proc = start("tank", "-p", "scene:=hydrostatic_3d_water", "-p", "surface_rate_hz:=5.0")
+    probe = RobotProbe("surface_probe")
+    try:
+        assert probe.until(lambda: len(probe.surfaces) >= 3, 180), output(proc)
+        cloud, _ = probe.cloud()
+        msg = probe.surfaces[-1]
+        assert msg.type == Marker.TRIANGLE_LIST and msg.header.frame_id == "tank" and msg.ns == "water_surface"
+        corners = np.array([[p.x, p.y, p.z] for p in msg.points])
+        assert len(corners) % 3 == 0 and len(corners) > 300
+        assert (corners >= -1e-9).all() and (corners <= np.array(scene.tank_size) + 1e-9).all()
+        vertices, index = np.unique(corners.round(9), axis=0, return_inverse=True)
+        triangles = index.reshape(-1, 3)
+        assert open_edges(triangles) == 0
+        water = len(cloud) * scene.fluid.particle_mass / scene.fluid.rest_density
+        assert enclosed_volume(vertices, triangles) == pytest.approx(water, rel=0.05)
+    finally:
+        probe.node.destroy_node()
+        assert stop(proc) == 0, output(proc)
