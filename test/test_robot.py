@@ -1,18 +1,21 @@
 """The tank on a robot over real DDS: ~/imu drives the tank frame, ~/wrench reports the load
 on the tank, ~/surface draws the water (a node of water, DFSPH, probed from outside)."""
+import subprocess
 import time
 
 import numpy as np
 import pytest
 
-from rosgraph import call, output, spin_until, start, stop, ROOT
+from rosgraph import call, executable, output, spin_until, start, stop, ROOT
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu, PointCloud2  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
+from sph_ros.recording.bag import BagWriter  # noqa: E402
 from sph_ros.ros.messages import decode_cloud  # noqa: E402
 from sph_ros.scene import load_scene  # noqa: E402
 from sph_ros.surface import enclosed_volume, open_edges  # noqa: E402
@@ -129,6 +132,34 @@ def test_a_spinning_tank_spins_the_water_up(robot):
     probe.drive(3.0, omega=(0.0, 0.0, 2.0))
     later = relative_spin()
     assert early < later and abs(later) < 0.5 * abs(early)  # spun up towards the tank's ω
+
+
+def test_a_robots_imu_bag_replayed_onto_the_tank_shakes_it(robot, tmp_path):
+    """A bag of a robot's /imu (here: 3 s accelerating at 3 m/s² along x, 100 Hz), replayed
+    with ``replay`` and remapped onto /tank/imu, loads the tank as the live readings did."""
+    proc, probe = robot
+    probe.reset()
+    bag = tmp_path / "robot.mcap"
+    writer = BagWriter(str(bag), "zstd")
+    writer.add_topic("/imu", "sensor_msgs/msg/Imu")
+    msg = Imu()
+    msg.linear_acceleration.x, msg.linear_acceleration.z = 3.0, G
+    start_ns = time.time_ns()
+    for k in range(300):
+        stamp = start_ns + k * 10_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        writer.write("/imu", serialize_message(msg), stamp)
+    writer.close()
+    probe.wrenches.clear()
+    replay = subprocess.Popen([executable("replay"), str(bag), "--ros-args", "-r", "/imu:=/tank/imu"],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 60
+    while replay.poll() is None and time.monotonic() < end:
+        spin_until(probe.node, lambda: False, 0.05)
+    out = replay.communicate(timeout=10)[0]
+    assert replay.returncode == 0 and "replayed 300 messages" in out, out
+    force = probe.mean_force(round(len(probe.wrenches) / 2))
+    assert force[0] == pytest.approx(-3.0 * MASS, rel=0.2), force
 
 
 def test_bad_imu_readings_are_refused_and_change_nothing(robot):

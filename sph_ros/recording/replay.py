@@ -3,6 +3,7 @@ to a Rerun recording.
 
     replay BAG.mcap [--rate 2] [--loop] [--topics /tank/particles /tank/push] [--start-offset 3]
     replay BAG.mcap --rerun out.rrd
+    replay ROBOT.mcap --topics /imu --ros-args -r /imu:=/tank/imu   # a robot's IMU into the tank
 
 Works on any rosbag2 MCAP whose types are installed (our own bags or others').
 A corrupt or truncated bag is a clear error that points to ``recover``.
@@ -145,7 +146,10 @@ def main(argv=None):
     p.add_argument("--topics", nargs="+", help="only these topics")
     p.add_argument("--start-offset", type=float, default=0.0, help="skip this many seconds")
     p.add_argument("--rerun", metavar="OUT.rrd", help="convert to a Rerun recording instead of publishing")
-    args = p.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # --ros-args (remapping, as for any ROS executable) go to rclpy, the rest to argparse
+    from rclpy.utilities import remove_ros_args
+    args = p.parse_args(remove_ros_args(["replay", *argv])[1:])
     if not (args.rate > 0):
         p.error("--rate must be > 0")
     try:
@@ -156,7 +160,7 @@ def main(argv=None):
             return 0
         import rclpy
         from rclpy.signals import SignalHandlerOptions
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=["replay", *argv], signal_handler_options=SignalHandlerOptions.NO)
         try:
             n = republish(bag, args.rate, args.loop, args.topics, args.start_offset, stop=lambda: bool(stop))
         finally:
