@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell sha1sum requirements.txt | cut -c1-12)
 BUILD_STAMP := install/.built
-SOURCES := $(shell find sph_ros config -type f -not -path '*/__pycache__/*') setup.py setup.cfg package.xml
+SOURCES := $(shell find sph_ros config launch rviz -type f -not -path '*/__pycache__/*') setup.py setup.cfg package.xml
 # DDS discovery stays on this machine
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 42
