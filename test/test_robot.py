@@ -22,19 +22,20 @@ from sph_ros.surface import enclosed_volume, open_edges  # noqa: E402
 
 SPIN = load_scene(str(ROOT / "test" / "scenes" / "spin_3d_water.yaml"))
 TANK = np.array(SPIN.tank_size)
-MASS = 300 * SPIN.fluid.particle_mass  # kg: the scene's 11 × 11 × 3 lattice (asserted below)
+PARTICLES = 363  # the scene's 11 × 11 × 3 lattice, wall to wall (asserted below)
+MASS = PARTICLES * SPIN.fluid.particle_mass  # kg
 G = -SPIN.fluid.gravity[2]
 
 
 class RobotProbe:
-    def __init__(self, name):
+    def __init__(self, name, tank="/tank"):
         self.node = Node(name)
         self.wrenches, self.clouds, self.surfaces = [], [], []
-        self.node.create_subscription(WrenchStamped, "/tank/wrench", self.wrenches.append, 100)
-        self.node.create_subscription(PointCloud2, "/tank/particles", self.clouds.append, 10)
-        self.node.create_subscription(Marker, "/tank/surface", self.surfaces.append, 10)
-        self.imu = self.node.create_publisher(Imu, "/tank/imu", 10)
-        self.reset_client = self.node.create_client(Trigger, "/tank/reset")
+        self.node.create_subscription(WrenchStamped, f"{tank}/wrench", self.wrenches.append, 100)
+        self.node.create_subscription(PointCloud2, f"{tank}/particles", self.clouds.append, 10)
+        self.node.create_subscription(Marker, f"{tank}/surface", self.surfaces.append, 10)
+        self.imu = self.node.create_publisher(Imu, f"{tank}/imu", 10)
+        self.reset_client = self.node.create_client(Trigger, f"{tank}/reset")
 
     def until(self, cond, timeout=20):
         return spin_until(self.node, cond, timeout)
@@ -81,9 +82,9 @@ def test_the_wrench_at_rest_is_the_weight(robot):
     proc, probe = robot
     probe.reset()
     points, names = probe.cloud()
-    assert len(points) == 300 and names == ["x", "y", "z", "vx", "vy", "vz", "id"]
+    assert len(points) == PARTICLES and names == ["x", "y", "z", "vx", "vy", "vz", "id"]
     ids = points[:, names.index("id")].view(np.uint32)
-    assert sorted(ids.tolist()) == list(range(300))  # each particle once, by its identity
+    assert sorted(ids.tolist()) == list(range(PARTICLES))  # each particle once, by its identity
     probe.wrenches.clear()
     assert probe.until(lambda: len(probe.wrenches) >= 60, 10)
     msg = probe.wrenches[-1]
@@ -91,7 +92,7 @@ def test_the_wrench_at_rest_is_the_weight(robot):
     force = probe.mean_force(60)
     assert np.linalg.norm(force - (0, 0, -MASS * G)) < 0.01 * MASS * G, force
     torque = np.array([[m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z] for m in probe.wrenches[-60:]]).mean(0)
-    weight_torque = np.cross(points[:, :3].mean(0), (0, 0, -MASS * G))
+    weight_torque = np.cross(probe.cloud()[0][:, :3].mean(0), (0, 0, -MASS * G))
     assert np.linalg.norm(torque - weight_torque) < 0.01 * np.linalg.norm(weight_torque), torque
 
 
@@ -182,8 +183,9 @@ def test_the_surface_encloses_the_water(ros):
     """~/surface on the settled water at rest (hydrostatic_3d_water, DFSPH): triangles, inside
     the tank box, closed, and enclosing N m/ρ₀ within 5 %."""
     scene = load_scene("hydrostatic_3d_water")
-    proc = start("tank", "-p", "scene:=hydrostatic_3d_water", "-p", "surface_rate_hz:=5.0")
-    probe = RobotProbe("surface_probe")
+    # a namespace of its own: the module's tank is still on /tank
+    proc = start("tank", "-p", "scene:=hydrostatic_3d_water", "-p", "surface_rate_hz:=5.0", "-r", "__ns:=/surface")
+    probe = RobotProbe("surface_probe", "/surface/tank")
     try:
         assert probe.until(lambda: len(probe.surfaces) >= 3, 180), output(proc)
         cloud, _ = probe.cloud()
