@@ -21,10 +21,14 @@ class SlowSolver:
         self.last_compression = self.last_divergence_error = 0.0
         self.positions = self.velocities = np.zeros((1, 3))
         self.densities = self.pressures = np.zeros(1)
+        self.external_impulse, self.epoch, self.particle_ids = np.zeros(6), 0, np.zeros(1, np.uint32)
         self.calls = []
 
     def kinetic_energy(self):
         return 0.0
+
+    def momenta(self):
+        return np.zeros(6)
 
     def density_error(self):
         return 0.0, 0.0

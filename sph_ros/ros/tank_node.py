@@ -63,6 +63,11 @@ LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
 WARN_PERIOD_S = 2.0      # rate limit of the warnings about refused commands
 IMU_LIMITS = (1000.0, 100.0)  # |f| m/s² and |ω| rad/s an IMU reading may report (the solver's limits)
 SERVICE_TIMEOUT_S = 10.0  # how long ~/reset waits for the solver thread
+# Python's GIL switch interval: the solver thread takes the GIL between its Numba calls (~20 a
+# step), and waited up to the default 5 ms for it each time while the executor handled an IMU
+# stream: 100 readings/s on the 363-particle spin test tank took the real-time factor from 0.99
+# to 0.02; at 0.5 ms, 0.73
+SWITCH_INTERVAL_S = 0.0005
 # string parameters and the values they accept
 CHOICES = {"qos": ("reliable", "best_effort"), "pressure_solver": PRESSURE_SOLVERS,
            "mcap_compression": ("zstd", "lz4", "none"), "rerun_colour_field": ("speed", "density", "pressure")}
@@ -136,6 +141,7 @@ class TankNode(Node):
         self._last_warn = {}
         self._push_until = self._vortex_until = self._imu_until = math.inf  # inf: nothing to lapse
         self._wrench_from = None  # the snapshot the next wrench is balanced from
+        self._imu_latest, self._imu_pending = None, False  # the last IMU reading, and whether one is queued
         self._published_serial, self._stamp = None, None
         self._safeguards_seen = 0
         self._diverged = False
@@ -396,8 +402,9 @@ class TankNode(Node):
             self._last_warn[key] = now
             self.get_logger().warning(f"{kind} refused: {reason}")
 
-    def _submit_command(self, kind, fn):
-        """Run ``fn(solver)`` on the solver thread; a ValueError there is a refusal, logged."""
+    def _submit_command(self, kind, fn, changes_state=True):
+        """Run ``fn(solver)`` on the solver thread; a ValueError there is a refusal, logged.
+        ``changes_state``: a new snapshot right after it (see ``RealtimeLoop.submit``)."""
         def run(solver):
             try:
                 return fn(solver)
@@ -405,7 +412,7 @@ class TankNode(Node):
                 self._refuse(kind, str(exc))
             except Exception as exc:  # nobody waits on a command: say it here, and run on
                 self.get_logger().error(f"{kind} failed: {exc!r}")
-        self.loop.submit(run)
+        self.loop.submit(run, changes_state)
 
     def _on_push(self, msg):
         linear = (msg.linear.x, msg.linear.y, msg.linear.z)
@@ -439,7 +446,8 @@ class TankNode(Node):
         ``Solver.set_frame_motion`` says how the water feels it."""
         f = (msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z)
         omega = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
-        self.recorder.message(self._command_topic["imu"], serialize_message(msg))
+        if self.recorder.bag is not None:  # serialising costs the executor, at IMU rates
+            self.recorder.message(self._command_topic["imu"], serialize_message(msg))
         if not all(math.isfinite(c) for c in f + omega):
             return self._refuse("imu", f"non-finite reading f={f} ω={omega}")
         if math.hypot(*f) > IMU_LIMITS[0] or math.hypot(*omega) > IMU_LIMITS[1]:
@@ -447,9 +455,16 @@ class TankNode(Node):
                                 f"rad/s is above {IMU_LIMITS[0]:g} m/s² / {IMU_LIMITS[1]:g} rad/s")
         if self.scene.dim == 2:  # the x–z plane: f_y and rotation about x, z have no place in it
             f, omega = (f[0], 0.0, f[2]), (0.0, omega[1], 0.0)
-        where = tuple(self.get_parameter("imu_position").value)
-        self._submit_command("imu", lambda s: s.set_frame_motion(f, omega, where))
+        self._imu_latest = (f, omega, tuple(self.get_parameter("imu_position").value))
+        if not self._imu_pending:  # readings come faster than steps: the solver takes the latest
+            self._imu_pending = True
+            self._submit_command("imu", self._apply_imu, changes_state=False)
         self._imu_until = time.monotonic() + self.get_parameter("command_timeout").value
+
+    def _apply_imu(self, solver):
+        """On the solver thread: the latest reading (the ω kick spans the ones left out)."""
+        self._imu_pending = False
+        solver.set_frame_motion(*self._imu_latest)
 
     def _on_reset(self, request, response):
         """Back to the scene's start with every parameter kept (fluid and pressure solver);
@@ -639,6 +654,7 @@ def run(stop, args=None):
     once (nothing is open yet: the recorders start after it)."""
     if stop:  # arrived while importing
         return 0
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
