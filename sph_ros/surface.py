@@ -15,6 +15,7 @@ thread of the process in a probe), so ``SurfaceWorker`` runs it in a process of 
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 from concurrent.futures import ProcessPoolExecutor
 
@@ -54,9 +55,13 @@ def open_edges(triangles):
 
 
 def _quiet():
-    """The worker leaves SIGINT and SIGTERM to its parent, which shuts it down."""
+    """The worker leaves SIGINT and SIGTERM to its parent, which shuts it down, and takes only
+    the CPU the solver leaves: at equal priority on 2 cores its 105 ms meshes (4536 particles)
+    preempted the solver's Numba threads, whose parallel regions then wait for the slowest
+    (node_bench, the default tank: 60 → 19–21 clouds/s, real-time factor 0.17–0.19)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    os.nice(19)
 
 
 class SurfaceWorker:

@@ -89,7 +89,9 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
     qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
     subs = [node.create_subscription(PointCloud2, "/tank/particles", on_cloud, qos),
             node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10),
-            node.create_subscription(Marker, "/tank/surface", lambda m: surfaces.append(time.monotonic()), 5)]
+            # raw: a mesh is ~60 000 Points, whose deserialising here would take a core from the node
+            node.create_subscription(Marker, "/tank/surface", lambda m: surfaces.append(time.monotonic()), 5,
+                                     raw=True)]
     try:
         end = time.monotonic() + 300
         while not arrivals and time.monotonic() < end:
