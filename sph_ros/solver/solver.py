@@ -62,6 +62,22 @@ def wall_wrench(earlier, later):
     return -((np.asarray(momenta1) - momenta0) - (np.asarray(impulse1) - impulse0)) / (t1 - t0)
 
 
+def check_frame_motion(dim, specific_force, angular_velocity, imu_position):
+    """The IMU reading (f m/s², ω rad/s) and IMU position (m) as float 3-tuples, or a ValueError
+    saying why a ``dim``-D tank cannot take them (``Solver.set_frame_motion``)."""
+    values = [tuple(float(c) for c in v) for v in (specific_force, angular_velocity, imu_position)]
+    f, omega, where = values
+    if any(len(v) != 3 or not all(math.isfinite(c) for c in v) for v in values):
+        raise ValueError(f"frame motion needs finite 3-vectors, got f={f}, ω={omega}, IMU at {where}")
+    for name, v, limit, unit in (("specific force |f|", f, FORCING_LIMIT, "m/s²"),
+                                 ("angular velocity |ω|", omega, ANGULAR_VELOCITY_LIMIT, "rad/s")):
+        if math.hypot(*v) > limit:
+            raise ValueError(f"{name} = {math.hypot(*v):.4g} {unit} is above {limit:g} {unit}")
+    if dim == 2 and (f[1] != 0.0 or omega[0] != 0.0 or omega[2] != 0.0):
+        raise ValueError("a 2D scene (x–z plane) takes f_y = 0 and rotation about y only")
+    return f, omega, where
+
+
 class SimulationDiverged(RuntimeError):
     """The state turned non-finite, or finite but no longer a fluid (a particle crossing
     more than a support radius in a step, a density far above ρ₀), even with a much
@@ -154,6 +170,7 @@ class Solver:
         self._tank = np.array(scene.tank_size, float)
         h = scene.fluid.support_radius
         self.kernel_sigma = cubic_constant(self.dim, h)  # σ of the cubic spline (1/m^dim), when used
+        self.epoch = -1  # ``reset`` starts the first
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -169,7 +186,7 @@ class Solver:
         # ∫ (Σ m a_ext, Σ x × m a_ext) dt over the kept steps (N·s, N·m·s): with the fluid's momenta,
         # the walls' share of the load (``wall_wrench``); ``epoch`` counts breaks in that balance
         self.external_impulse = np.zeros(6)
-        self.epoch = getattr(self, "epoch", -1) + 1
+        self.epoch += 1
         self.spacing = lattice_spacing(self.fluid, self.dim, self.scene.kernel)
         fl = self.fluid
         in_sums = self.scene.walls == "volume"
@@ -498,16 +515,7 @@ class Solver:
         arrives: exact in momentum whatever the readings' spacing, and no α to differentiate
         from noisy readings. |f| within ``FORCING_LIMIT``, |ω| within
         ``ANGULAR_VELOCITY_LIMIT``; a 2D scene (x–z plane) takes f_y = 0 and ω about y only."""
-        values = [tuple(float(c) for c in v) for v in (specific_force, angular_velocity, imu_position)]
-        f, omega, where = values
-        if any(len(v) != 3 or not all(math.isfinite(c) for c in v) for v in values):
-            raise ValueError(f"frame motion needs finite 3-vectors, got f={f}, ω={omega}, IMU at {where}")
-        for name, v, limit, unit in (("specific force |f|", f, FORCING_LIMIT, "m/s²"),
-                                     ("angular velocity |ω|", omega, ANGULAR_VELOCITY_LIMIT, "rad/s")):
-            if math.hypot(*v) > limit:
-                raise ValueError(f"{name} = {math.hypot(*v):.4g} {unit} is above {limit:g} {unit}")
-        if self.dim == 2 and (f[1] != 0.0 or omega[0] != 0.0 or omega[2] != 0.0):
-            raise ValueError("a 2D scene (x–z plane) takes f_y = 0 and rotation about y only")
+        f, omega, where = check_frame_motion(self.dim, specific_force, angular_velocity, imu_position)
         fo = self.forcing
         if (f, omega, where) != (fo.specific_force, fo.angular_velocity, fo.imu_position):
             self._turn_frame(omega, where)
@@ -698,12 +706,12 @@ class Solver:
         for name in STATE:
             np.copyto(getattr(self, f"_backup_{name}")[:n], getattr(self, f"_{name}")[:n])
         backup_ids = self._ids[:n].copy()
+        # what gravity, the frame and the user's forcing exert in this step, taken at its start
+        # (as the symplectic Euler of DFSPH and PCISPH applies it; WCSPH's leap-frog averages
+        # the step's two ends, which differ only while the load changes); a retry starts there too
+        external = np.array(forces.external_wrench(self._position, self._velocity, self.fluid.particle_mass,
+                                                   n, self.forcing_vector()))
         for attempt in range(MAX_RETRIES + 1):
-            # what gravity, the frame and the user's forcing exert in this step, taken at its
-            # start (as the symplectic Euler of DFSPH and PCISPH applies it; WCSPH's leap-frog
-            # averages the step's two ends, which differ only while the load changes)
-            external = np.array(forces.external_wrench(self._position, self._velocity, self.fluid.particle_mass,
-                                                       n, self.forcing_vector()))
             failure = self._try_step(dt)
             if failure is None:
                 self.external_impulse += dt * external
