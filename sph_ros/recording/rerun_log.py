@@ -141,7 +141,9 @@ class RerunLogger:
                                                albedo_factor=[40, 115, 215, 200]))
 
     def log_series(self, sim_time, ros_time_ns, values):
+        """Scalars by ``SERIES`` name; ``wrench`` (force, torque: six numbers) as ``WRENCH_SERIES``."""
         self._time(sim_time, ros_time_ns)
+        values = {**values, **dict(zip(WRENCH_SERIES, values.get("wrench", ())))}
         for key in SERIES:
             if key in values:
                 self.rec.log(f"metrics/{key}", rr.Scalars(float(values[key])))

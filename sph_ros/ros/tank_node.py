@@ -54,14 +54,12 @@ from ..recording.bag import Qos
 from ..scene import PRESSURE_SOLVERS, load_scene
 from ..surface import SurfaceWorker
 from ..solver import FLUID_PARAMETERS, Solver
-from ..solver.solver import check_fluid_change, check_pressure_solver
+from ..solver.solver import check_fluid_change, check_frame_motion, check_pressure_solver
 from . import messages
-from ..recording.rerun_log import WRENCH_SERIES
 from .recorder import Recorder
 
 LIVE_FLUID = [name for name, spec in FLUID_PARAMETERS.items() if spec.live]
 WARN_PERIOD_S = 2.0      # rate limit of the warnings about refused commands
-IMU_LIMITS = (1000.0, 100.0)  # |f| m/s² and |ω| rad/s an IMU reading may report (the solver's limits)
 SERVICE_TIMEOUT_S = 10.0  # how long ~/reset waits for the solver thread
 # Python's GIL switch interval: the solver thread takes the GIL between its Numba calls (~20 a
 # step), and waited up to the default 5 ms for it each time while the executor handled an IMU
@@ -448,14 +446,13 @@ class TankNode(Node):
         omega = (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z)
         if self.recorder.bag is not None:  # serialising costs the executor, at IMU rates
             self.recorder.message(self._command_topic["imu"], serialize_message(msg))
-        if not all(math.isfinite(c) for c in f + omega):
-            return self._refuse("imu", f"non-finite reading f={f} ω={omega}")
-        if math.hypot(*f) > IMU_LIMITS[0] or math.hypot(*omega) > IMU_LIMITS[1]:
-            return self._refuse("imu", f"|f| = {math.hypot(*f):.4g} m/s² or |ω| = {math.hypot(*omega):.4g} "
-                                f"rad/s is above {IMU_LIMITS[0]:g} m/s² / {IMU_LIMITS[1]:g} rad/s")
         if self.scene.dim == 2:  # the x–z plane: f_y and rotation about x, z have no place in it
             f, omega = (f[0], 0.0, f[2]), (0.0, omega[1], 0.0)
-        self._imu_latest = (f, omega, tuple(self.get_parameter("imu_position").value))
+        try:  # checked here, so that a bad reading never replaces the latest good one
+            reading = check_frame_motion(self.scene.dim, f, omega, self.get_parameter("imu_position").value)
+        except ValueError as exc:
+            return self._refuse("imu", str(exc))
+        self._imu_latest = reading
         if not self._imu_pending:  # readings come faster than steps: the solver takes the latest
             self._imu_pending = True
             self._submit_command("imu", self._apply_imu, changes_state=False)
@@ -549,7 +546,7 @@ class TankNode(Node):
                 "kinetic_energy_j": snap.kinetic_energy, "solver_iterations": snap.iterations,
                 "divergence_iterations": snap.divergence_iterations,
                 "density_solve_error": snap.density_solve_error, "divergence_error": snap.divergence_error,
-                **dict(zip(WRENCH_SERIES, self._last_wrench))})
+                "wrench": self._last_wrench})
 
     def _publish_diagnostics(self):
         st, snap = self.loop.stats(), self.loop.latest
