@@ -1,6 +1,7 @@
 """The real-time loop: requests run between steps, lag never piles up (no ROS)."""
 import threading
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -68,6 +69,17 @@ def wait_until(cond, timeout=10):
     return False
 
 
+@contextmanager
+def running(solver, period):
+    """A started ``RealtimeLoop`` on ``solver``, stopped on the way out."""
+    loop = RealtimeLoop(solver, period)
+    loop.start()
+    try:
+        yield loop
+    finally:
+        loop.stop()
+
+
 def window(loop, solver, first, last):
     """The loop's figures from its solver's ``first`` to its ``last`` step."""
     assert wait_until(lambda: solver.steps >= first)
@@ -79,14 +91,10 @@ def window(loop, solver, first, last):
 def test_slow_solver_falls_behind_without_catching_up():
     period = 0.01
     solver = SlowSolver(cost=3 * period)
-    loop = RealtimeLoop(solver, period)
-    loop.start()
-    try:
+    with running(solver, period) as loop:
         slow = window(loop, solver, 10, 25)
         solver.cost = 0.0  # the load goes away: no burst of catch-up periods follows
         fast = window(loop, solver, 40, 60)
-    finally:
-        loop.stop()
     assert slow["sim"] / slow["wall"] < 0.6          # behind: about 1/3 of real time
     assert fast["sim"] <= fast["wall"] + 2 * period  # never ahead of the wall clock
     assert set(solver.calls) == {"sph_ros-solver"}   # only the loop's thread touches the solver
@@ -95,9 +103,7 @@ def test_slow_solver_falls_behind_without_catching_up():
 def test_requests_run_on_the_solver_thread_in_order():
     solver = load_solver("dam_break_2d")
     n0 = solver.n
-    loop = RealtimeLoop(solver, 1 / 60)
-    loop.start()
-    try:
+    with running(solver, 1 / 60) as loop:
         names = []
         loop.submit(lambda s: names.append(threading.current_thread().name))
         n = loop.submit(lambda s: s.add_droplet((0.8, 0.0, 0.5), 0.04)).wait(10)
@@ -108,22 +114,16 @@ def test_requests_run_on_the_solver_thread_in_order():
             raise AssertionError("a droplet outside the tank must raise in the caller")
         except ValueError as exc:
             assert "does not fit" in str(exc)
-    finally:
-        loop.stop()
 
 
 def test_pause_freezes_the_snapshot():
-    loop = RealtimeLoop(load_solver("dam_break_2d"), 1 / 60)
-    loop.start()
-    try:
+    with running(load_solver("dam_break_2d"), 1 / 60) as loop:
         loop.set_paused(True)
         loop.submit(lambda s: None, changes_state=False).wait(10)  # the advance under way has ended
         frozen = loop.latest
         assert not wait_until(lambda: loop.latest.serial != frozen.serial, timeout=0.3)
         loop.set_paused(False)
         assert wait_until(lambda: loop.latest.sim_time > frozen.sim_time)
-    finally:
-        loop.stop()
 
 
 @pytest.mark.parametrize("paused", [False, True])
@@ -132,15 +132,11 @@ def test_a_state_change_is_in_the_snapshot_when_its_caller_hears_back(paused):
     must see the reset state (it once saw the compressed state before the reset and refused
     a switch to PCISPH)."""
     solver = SlowSolver(cost=0.2)  # the next advance's snapshot is 0.2 s away
-    loop = RealtimeLoop(solver, 0.01)
-    loop.start()
-    try:
+    with running(solver, 0.01) as loop:
         loop.set_paused(paused)
         loop.submit(lambda s: None, changes_state=False).wait(10)
         loop.submit(lambda s: setattr(s, "time", 42.0)).wait(10)
         assert loop.latest.sim_time == 42.0
-    finally:
-        loop.stop()
 
 
 def test_a_period_whose_last_step_runs_a_little_over_is_not_cut_and_never_idles():
@@ -150,11 +146,7 @@ def test_a_period_whose_last_step_runs_a_little_over_is_not_cut_and_never_idles(
     the next starts at once."""
     period = 0.02
     solver = SteppingSolver(cost=0.35 * period)
-    loop = RealtimeLoop(solver, period)
-    loop.start()
-    try:
+    with running(solver, period) as loop:
         st = window(loop, solver, 15, 90)
-    finally:
-        loop.stop()
     assert st["steps"] / st["advances"] > 2.9       # the whole period, not two thirds of it
     assert 0.8 < st["sim"] / st["wall"] <= 1.0      # measured 0.93 (2 steps an advance before)
