@@ -56,12 +56,14 @@ def open_edges(triangles):
 
 def _quiet():
     """The worker leaves SIGINT and SIGTERM to its parent, which shuts it down, and takes only
-    the CPU the solver leaves: at equal priority on 2 cores its 105 ms meshes (4536 particles)
-    preempted the solver's Numba threads, whose parallel regions then wait for the slowest
-    (node_bench, the default tank: 60 → 19–21 clouds/s, real-time factor 0.17–0.19)."""
+    the CPU the solver leaves. At equal priority on 2 cores its meshes (~80 ms for 4536
+    particles) preempted the solver's Numba threads, whose parallel regions then wait for the
+    slowest (node_bench, the default tank: 60 → 19–21 clouds/s). Nice 19 still cost 3–4
+    clouds/s (56–57); SCHED_IDLE, which a waking solver thread preempts at once, 0.7–0.8
+    (59.2–59.3)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    os.nice(19)
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 
 
 class SurfaceWorker:

@@ -223,3 +223,53 @@ def test_the_surface_encloses_the_water(ros):
     finally:
         probe.node.destroy_node()
         assert stop(proc) == 0, output(proc)
+
+
+# what each RViz display of rviz/tank.rviz subscribes to (rviz_default_plugins)
+RVIZ_DISPLAY_TYPES = {"rviz_default_plugins/PointCloud2": "sensor_msgs/msg/PointCloud2",
+                      "rviz_default_plugins/Marker": "visualization_msgs/msg/Marker",
+                      "rviz_default_plugins/Wrench": "geometry_msgs/msg/WrenchStamped"}
+
+
+def _launch_nodes(path):
+    """(package, executable, parameter names) of each launch_ros ``Node(...)`` in a launch file,
+    read from its syntax tree (``launch`` is not on PyPI, so the file cannot be run here)."""
+    import ast
+    nodes = []
+    for call_ in ast.walk(ast.parse(path.read_text())):
+        if isinstance(call_, ast.Call) and getattr(call_.func, "id", None) == "Node":
+            kw = {k.arg: k.value for k in call_.keywords}
+            names = [key.value for d in ast.walk(kw["parameters"]) if isinstance(d, ast.Dict)
+                     for key in d.keys] if "parameters" in kw else []
+            nodes.append((kw["package"].value, kw["executable"].value, names))
+    return nodes
+
+
+def test_the_rviz_layout_and_the_launch_file_fit_the_node(robot):
+    """rviz/tank.rviz shows topics the running tank publishes, with the types its displays
+    take, in the tank's frame; launch/tank.launch.py starts an installed executable with
+    parameters the node declares, and the files it names are installed."""
+    import yaml
+    from rcl_interfaces.srv import ListParameters
+    _, probe = robot
+    layout = yaml.safe_load((ROOT / "rviz" / "tank.rviz").read_text())["Visualization Manager"]
+    wanted = {d["Topic"]["Value"]: RVIZ_DISPLAY_TYPES[d["Class"]] for d in layout["Displays"] if "Topic" in d}
+    assert set(wanted) == {"/tank/particles", "/tank/tank_marker", "/tank/surface", "/tank/wrench"}
+    assert probe.until(lambda: set(wanted) <= dict(probe.node.get_topic_names_and_types()).keys(), 10)
+    published = dict(probe.node.get_topic_names_and_types())
+    for topic, kind in wanted.items():
+        assert kind in published[topic], (topic, published[topic])
+    assert layout["Global Options"]["Fixed Frame"] == "tank"
+    cloud = next(d for d in layout["Displays"] if d["Class"].endswith("PointCloud2"))
+    defaults = yaml.safe_load((ROOT / "config" / "tank.yaml").read_text())["/tank"]["ros__parameters"]
+    assert cloud["Channel Name"] in defaults["point_fields"]
+
+    declared = call(probe.node, probe.node.create_client(ListParameters, "/tank/list_parameters"),
+                    ListParameters.Request()).result.names
+    nodes = _launch_nodes(ROOT / "launch" / "tank.launch.py")
+    ours = [n for n in nodes if n[0] == "sph_ros"]
+    assert [n[1] for n in ours] == ["tank"] and executable("tank")
+    assert ours[0][2] and set(ours[0][2]) <= set(declared), (ours[0][2], declared)
+    share = ROOT / "install" / "sph_ros" / "share" / "sph_ros"
+    for installed in ("config/tank.yaml", "rviz/tank.rviz", "launch/tank.launch.py"):
+        assert (share / installed).is_file(), installed
