@@ -83,20 +83,24 @@ def run_cli(*args):
 
 # ------------------------------------------------------------------ no graph
 def test_a_long_rerun_file_is_cut_into_segments_that_lose_nothing(tmp_path):
-    """The .rrd writer indexes every chunk until its file closes; segments bound that index.
-    Every logged cloud is in exactly one segment, each segment verifies and has the tank."""
-    from sph_ros.recording.rerun_log import RerunLogger
-    log = RerunLogger(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0.25)
+    """A long .rrd recording is cut into segments, each written by a process of its own (the
+    SDK's memory for a file goes back to the system when its segment closes). Every logged
+    cloud is in exactly one segment; each segment verifies and has the tank."""
+    from sph_ros.recording.rrd_segments import RrdSegments
+    log = RrdSegments(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0.5)
     positions = np.random.default_rng(0).random((50, 3))
-    stamps = []
-    for i in range(40):
+    stamps, writers = [], set()
+    for i in range(60):
         stamps.append(1_000_000_000 + i * 16_666_667)
         log.log_particles(i / 60, stamps[-1], positions + i, positions[:, 0])
         log.log_series(i / 60, stamps[-1], {"kinetic_energy_j": float(i)})
+        writers.add(log.writer_pid)
         time.sleep(0.025)
     log.close()
     assert len(log.segments) >= 3 and log.segments[0] == str(tmp_path / "tank.rrd")
     assert log.segments[1] == str(tmp_path / "tank.001.rrd")
+    assert len(writers) == len(log.segments) and os.getpid() not in writers
+    assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(p) for p in log.segments)  # no spare file
     seen = []
     for segment in log.segments:
         assert run_cli("rrd", "verify", segment).returncode == 0, segment
@@ -109,13 +113,19 @@ def test_a_long_rerun_file_is_cut_into_segments_that_lose_nothing(tmp_path):
 
 
 def test_rerun_segments_off_keeps_one_file(tmp_path):
-    from sph_ros.recording.rerun_log import RerunLogger
-    log = RerunLogger(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0)
+    from sph_ros.recording.rrd_segments import RrdSegments
+    log = RrdSegments(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0)
     for i in range(5):
         log.log_series(i / 60, i, {"kinetic_energy_j": float(i)})
         time.sleep(0.02)
     log.close()
     assert log.segments == [str(tmp_path / "tank.rrd")] and sorted(os.listdir(tmp_path)) == ["tank.rrd"]
+
+
+def test_an_rrd_that_cannot_be_written_is_a_clear_error(tmp_path):
+    from sph_ros.recording.rrd_segments import RrdSegments
+    with pytest.raises(OSError, match="no/such"):
+        RrdSegments(str(tmp_path / "no" / "such" / "tank.rrd"), (1.2, 0.5, 0.7), 0.01)
 
 
 def test_writer_round_trip_with_independent_readers(tmp_path):

@@ -5,14 +5,10 @@ viewer, on this machine), or a viewer address such as
 ``rerun+http://127.0.0.1:9876/proxy`` (connect). Two timelines: ``sim_time``
 (simulated seconds) and ``ros_time`` (the node clock).
 
-A long file recording is cut into segments (``tank.rrd``, ``tank.001.rrd``, …) of one
-recording id, which the viewer merges when given them together (``rerun tank*.rrd``); the
-layout (blueprint) is in the first segment only.
+The node's file recordings are cut into segments, each written by a process of its own
+(``rrd_segments``).
 """
 from __future__ import annotations
-
-import time
-from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -24,13 +20,6 @@ import rerun.blueprint as rrb
 # series and points, 1 MB/min for 8 scalars at 5 Hz. A 2 s tick for files cut the scalars'
 # growth to 0.03–0.05 MB/min (node_bench --soak in the README). Live viewers keep the default.
 FILE_FLUSH_TICK_S = 2.0
-# The .rrd writer keeps an index entry per chunk until its file closes (about 390 bytes a
-# chunk, measured: 140 000 scalar chunks held 54 MB, released at close), so a file per segment
-# bounds that index: 10 min of the node's logging is about 6 000 chunks, 2.5 MB.
-SEGMENT_S = 600.0
-# Every blueprint the SDK sends (rerun-sdk 0.41, save(default_blueprint=…) or send_blueprint)
-# stays in the process: about 1 MB each, measured over 20 segments of 1200 rows, with the same
-# Blueprint object too. Hence one blueprint per recording, with its first segment.
 
 # the load on the tank (``~/wrench``): force N, torque N·m about the tank-frame origin
 WRENCH_SERIES = ("tank_force_x", "tank_force_y", "tank_force_z", "tank_torque_x", "tank_torque_y",
@@ -81,18 +70,18 @@ def blueprint():
 
 
 class RerunLogger:
-    """One Rerun recording of a run (not thread-safe: use from one thread)."""
+    """One Rerun recording stream of a run (not thread-safe: use from one thread): a file
+    (a path ending in ``.rrd``; ``RrdSegments`` cuts long runs), ``serve`` or a viewer's
+    address (module docstring)."""
 
     def __init__(self, target, tank_size, particle_radius, colour_field="speed",
-                 application_id="sph_ros", segment_s=SEGMENT_S):
-        """``segment_s``: wall seconds per .rrd segment (0 = one file however long the run)."""
+                 application_id="sph_ros", recording_id=None):
         to_file = target.endswith(".rrd")
         batching = rr.ChunkBatcherConfig(flush_tick=FILE_FLUSH_TICK_S) if to_file else None
-        self.rec = rr.RecordingStream(application_id, batcher_config=batching)
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batching)
         self.target = target
         self.url = None
-        self.segment_s = float(segment_s) if to_file else 0.0
-        self.segments = []
+        self.segments = [target] if to_file else []
         self.radius = float(particle_radius)
         self.colour_field = colour_field
         self.tank_size = np.asarray(tank_size, float)
@@ -100,30 +89,14 @@ class RerunLogger:
             self.url = self.rec.serve_grpc(default_blueprint=blueprint())
             rr.serve_web_viewer(open_browser=False, connect_to=self.url)
         elif to_file:
-            self._open_segment()
+            self.rec.save(target, default_blueprint=blueprint())
         else:
             self.rec.connect_grpc(target, default_blueprint=blueprint())
-        self._log_tank()
-
-    def _log_tank(self):
         size = self.tank_size
         self.rec.log("tank/walls", rr.Boxes3D(centers=[size / 2], half_sizes=[size / 2],
                                               colors=[[200, 200, 200]]), static=True)
 
-    def _open_segment(self):
-        """Start the next .rrd file; saving to a new file flushes and closes the previous one."""
-        path = Path(self.target)
-        if self.segments:
-            path = path.with_name(f"{path.stem}.{len(self.segments):03d}{path.suffix}")
-        self.rec.save(str(path), default_blueprint=None if self.segments else blueprint())
-        self.segments.append(str(path))
-        self._segment_started = time.monotonic()
-
     def _time(self, sim_time, ros_time_ns):
-        # a new segment is opened only when there is something to write, so none is left empty
-        if self.segment_s > 0 and time.monotonic() - self._segment_started >= self.segment_s:
-            self._open_segment()
-            self._log_tank()  # static data again, so that each segment opens on its own
         self.rec.set_time("sim_time", duration=float(sim_time))
         self.rec.set_time("ros_time", timestamp=np.datetime64(int(ros_time_ns), "ns"))
 

@@ -140,13 +140,26 @@ def numeric_values(diag):
 
 
 def growth_mb_per_hour(samples):
-    """Least-squares slope of RSS (MB) against time (s) over the second half of ``samples``, in MB/h."""
+    """Least-squares slope of RSS (MB) against time (s) over the second half of ``samples``
+    ((t, MB, …) rows), in MB/h."""
     half = samples[len(samples) // 2:]
     t = [x[0] for x in half]
     m = [x[1] for x in half]
     tm, mm = sum(t) / len(t), sum(m) / len(m)
     var = sum((a - tm) ** 2 for a in t)
     return 3600.0 * sum((a - tm) * (b - mm) for a, b in zip(t, m)) / var if var > 0 else float("nan")
+
+
+def children_rss_mb(process):
+    """Resident memory (MB) of a process's children: the surface worker and the .rrd segments'
+    writers (one that ends between the listing and the reading counts 0)."""
+    total = 0
+    for child in process.children(recursive=True):
+        try:
+            total += child.memory_info().rss
+        except psutil.NoSuchProcess:
+            pass
+    return total / 1e6
 
 
 def soak(exe, scene_path, seconds, node, extra_args=(), files=(), interval=10.0):
@@ -167,7 +180,8 @@ def soak(exe, scene_path, seconds, node, extra_args=(), files=(), interval=10.0)
         while time.monotonic() - t0 < seconds:
             rclpy.spin_once(node, timeout_sec=0.2)
             if time.monotonic() >= next_sample:
-                samples.append((round(time.monotonic() - t0, 1), watched.memory_info().rss / 1e6))
+                samples.append((round(time.monotonic() - t0, 1), watched.memory_info().rss / 1e6,
+                                children_rss_mb(watched)))
                 next_sample += interval
             del diags[:-5]
         last = numeric_values(diags[-1]) if diags else {}
@@ -175,8 +189,12 @@ def soak(exe, scene_path, seconds, node, extra_args=(), files=(), interval=10.0)
         node.destroy_subscription(sub)
         proc.send_signal(signal.SIGINT)
         rc = proc.wait(60)
+    total = [(t, node_mb + children_mb) for t, node_mb, children_mb in samples]
     return {"exit_code": rc, "seconds": seconds, "rss_mb_start": samples[0][1], "rss_mb_end": samples[-1][1],
-            "rss_mb_max": max(m for _, m in samples), "growth_mb_per_hour_second_half": growth_mb_per_hour(samples),
+            "rss_mb_max": max(m for _, m, _ in samples), "growth_mb_per_hour_second_half": growth_mb_per_hour(samples),
+            "children_rss_mb_max": max(c for _, _, c in samples),
+            "total_rss_mb_start": total[0][1], "total_rss_mb_max": max(m for _, m in total),
+            "total_growth_mb_per_hour_second_half": growth_mb_per_hour(total),
             "realtime_factor_last": last.get("realtime_factor"), "recorder_dropped": last.get("recorder_dropped"),
             "file_mb": {str(f): f.stat().st_size / 1e6 for f in files if f.exists()}, "rss_samples": samples}
 

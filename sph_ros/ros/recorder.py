@@ -36,9 +36,13 @@ class Recorder:
                 self.log.info(f"recording MCAP to {mcap_path} ({compression})")
         if rerun_target and rerun_target != "off":
             try:
-                from ..recording.rerun_log import RerunLogger
-                self.rerun = RerunLogger(rerun_target, tank_size, particle_radius, colour_field, **(
-                    {} if rerun_segment_s is None else {"segment_s": rerun_segment_s}))
+                if rerun_target.endswith(".rrd"):  # written by a process per segment
+                    from ..recording.rrd_segments import RrdSegments
+                    self.rerun = RrdSegments(rerun_target, tank_size, particle_radius, colour_field, **(
+                        {} if rerun_segment_s is None else {"segment_s": rerun_segment_s}))
+                else:
+                    from ..recording.rerun_log import RerunLogger
+                    self.rerun = RerunLogger(rerun_target, tank_size, particle_radius, colour_field)
                 self.log.info(f"Rerun: {rerun_target}" + (f" at {self.rerun.url}" if self.rerun.url else ""))
             except Exception as exc:  # any SDK or I/O failure: the node runs on without Rerun
                 self._report("rerun", f"Rerun logging off: {exc}")
@@ -114,7 +118,11 @@ class Recorder:
                     self._rerun(item)
                 except Exception as exc:  # an SDK or sink failure stops Rerun logging only
                     self._report("rerun", f"Rerun logging stopped: {exc}")
-                    self.rerun = None
+                    self.rerun, failed = None, self.rerun
+                    try:
+                        failed.close()  # what it still can: a segment's file, its processes
+                    except Exception:
+                        pass
         self._close_files()
 
     def _rerun(self, item):

@@ -314,8 +314,8 @@ class TankNode(Node):
             type=ParameterType.PARAMETER_INTEGER, description="log every k-th particle cloud to Rerun",
             integer_range=[IntegerRange(from_value=1, to_value=10_000)]))
         d("rerun_segment_s", 600.0, _float_descriptor(
-            "wall seconds per .rrd segment (tank.rrd, tank.001.rrd, …; the writer's index of a file "
-            "grows until it closes); 0 = one file", 0.0, 86_400.0, read_only=True))
+            "wall seconds per .rrd segment (tank.rrd, tank.001.rrd, …), each written by a process that "
+            "ends with it, returning the Rerun SDK's memory; 0 = one file", 0.0, 86_400.0, read_only=True))
         d("rerun_colour_field", "speed", ParameterDescriptor(
             type=text, read_only=True, description="colour of the Rerun points: speed, density or pressure"))
         for name in LIVE_FLUID:
