@@ -4,7 +4,9 @@ splashsurf (Löschner et al., pysplashsurf on PyPI) interpolates the particles' 
 field with its SPH kernel on a grid and runs marching cubes on its iso-surface. Its parameters
 are in multiples of the particle radius r (half the rest spacing here): smoothing length 2 r
 (compact support 4 r, two spacings, the water model's own support), cubes of r and the iso
-value 0.6, splashsurf's recommendation. Water against a wall reaches the wall: the mesh's
+value 0.6, splashsurf's recommendation, with its mesh clean-up (Moore & Warren 1992, "Compact
+isocontours from sampled data": vertices snapped together where marching cubes leaves slivers;
+27 % fewer triangles in the dam break for 1 ms more, the same volume). Water against a wall reaches the wall: the mesh's
 vertices are clamped to the tank box, which flattens the part beyond the wall onto it and
 keeps the mesh closed. Measured on the rest lattice of hydrostatic_3d_water (1944 particles):
 closed, enclosed volume 0.983 N m/ρ₀, 21 ms on one thread.
@@ -36,7 +38,7 @@ def reconstruct(positions, particle_radius, rest_density, tank_size):
     mesh, _ = pysplashsurf.reconstruction_pipeline(
         positions, particle_radius=float(particle_radius), rest_density=float(rest_density),
         smoothing_length=SMOOTHING_LENGTH, cube_size=CUBE_SIZE, iso_surface_threshold=ISO_VALUE,
-        multi_threading=False)
+        mesh_cleanup=True, multi_threading=False)
     vertices = np.clip(np.asarray(mesh.mesh.vertices, np.float64), 0.0, np.asarray(tank_size, float))
     return vertices, np.asarray(mesh.mesh.triangles, np.int64)
 
@@ -67,15 +69,15 @@ def _quiet():
 
 
 class SurfaceWorker:
-    """``reconstruct`` in a process of its own (spawned: no threads or ROS state inherited)."""
+    """Runs functions (``reconstruct``, or what builds a message from it) in a process of its
+    own (spawned: no threads or ROS state inherited)."""
 
     def __init__(self):
         self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_quiet)
 
-    def submit(self, positions, particle_radius, rest_density, tank_size):
-        """A future of (vertices, triangles)."""
-        return self._pool.submit(reconstruct, np.asarray(positions, np.float64), particle_radius, rest_density,
-                                 tuple(tank_size))
+    def submit(self, function, *args):
+        """A future of ``function(*args)`` (a module-level function, as pickling needs)."""
+        return self._pool.submit(function, *args)
 
     def close(self):
         self._pool.shutdown(wait=False, cancel_futures=True)

@@ -7,7 +7,7 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker
 
 from sph_ros.ros.messages import (check_point_fields, cloud_columns, decode_cloud, point_cloud,
-                                  surface_marker, tank_marker)
+                                  surface_marker, surface_message, tank_marker)
 from sph_ros.scene import load_solver
 
 
@@ -69,3 +69,17 @@ def test_surface_marker_bytes_are_a_triangle_list_marker(frame_id):
     assert msg.type == Marker.TRIANGLE_LIST and msg.header.frame_id == frame_id and msg.ns == "water_surface"
     np.testing.assert_array_equal([[p.x, p.y, p.z] for p in msg.points], vertices[triangles].reshape(-1, 3))
     assert msg.color.a > 0 and msg.pose.orientation.w == 1.0 and msg.colors == [] and msg.text == ""
+
+
+def test_surface_message_is_the_stamped_mesh_of_the_particles():
+    """What the surface worker hands the node: the Marker of the particles' surface, with the
+    stamp and frame asked for, and the mesh it was made from."""
+    s = load_solver("hydrostatic_3d_water")
+    stamp_ns = 1_765_000_000_123_456_789
+    data, vertices, triangles = surface_message(s.positions, s.fluid.particle_radius(3), s.fluid.rest_density,
+                                                s.scene.tank_size, "robot1/tank", stamp_ns)
+    msg = deserialize_message(data, Marker)
+    assert msg.header.frame_id == "robot1/tank"
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_765_000_000, 123_456_789)
+    assert len(triangles) > 1000 and (vertices <= np.array(s.scene.tank_size) + 1e-12).all()
+    np.testing.assert_array_equal([[p.x, p.y, p.z] for p in msg.points], vertices[triangles].reshape(-1, 3))

@@ -595,7 +595,8 @@ class SurfaceThread:
     def __init__(self, node, rate):
         self.node, self.period = node, 1.0 / rate
         scene = node.scene
-        self._args = (scene.fluid.particle_radius(scene.dim), scene.fluid.rest_density, scene.tank_size)
+        self._args = (scene.fluid.particle_radius(scene.dim), scene.fluid.rest_density, tuple(scene.tank_size))
+        self._frame_id = node.get_parameter("frame_id").value
         self._stop = threading.Event()
         self._count, self._seconds, self._since, self._failed = 0, 0.0, time.monotonic(), False
         self._worker = SurfaceWorker()
@@ -612,15 +613,16 @@ class SurfaceThread:
                 continue
             serial = snap.serial
             t0 = time.perf_counter()
+            stamp = self.node.get_clock().now()  # when its state was taken, as near as can be
             try:
-                vertices, triangles = self._worker.submit(snap.positions, *self._args).result(timeout=30)
+                data, vertices, triangles = self._worker.submit(
+                    messages.surface_message, snap.positions, *self._args,
+                    self._frame_id, stamp.nanoseconds).result(timeout=30)
             except Exception as exc:  # a worker that died or hung: say so once, the node runs on
                 if not self._stop.is_set() and not self._failed:
                     self._failed = True
                     self.node.get_logger().error(f"surface reconstruction failed: {exc!r}")
                 continue
-            stamp = self.node.get_clock().now()
-            data = messages.surface_marker(vertices, triangles, self.node._header(stamp.to_msg()))
             self.node.surface_pub.publish(data)
             recorded += 1
             if recorded % self.node.get_parameter("mcap_decimation").value == 0:
