@@ -7,13 +7,15 @@ Besides the run itself it measures, in the same process and on the same state
 (so the ratios hold on a noisy machine):
 - the thesis's O(n²) all-pairs evaluation against the grid at a small N;
 - the force pass with each optional term switched off, i.e. what a scene saves
-  by not running surface tension or viscosity.
+  by not running surface tension or viscosity;
+- with ``--vector-report``, how much of each pair loop's machine code is SIMD.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -24,7 +26,7 @@ import numba
 import numpy as np
 
 from .scene import load_scene
-from .solver import Solver, forces
+from .solver import Solver, dfsph, forces, neighbours
 from .solver.kernels import kernel_constants
 
 
@@ -127,6 +129,36 @@ def scale(args):
     return 0
 
 
+# the pair loops each kernel family runs every step (``--vector-report``)
+PAIR_LOOPS = {"mueller2003": {"density_and_lists": forces.density_pressure, "forces": forces.accelerations},
+              "cubic_spline": {"lists": neighbours.build_lists, "density_and_factor": dfsph.density_and_factor,
+                               "pressure_kick": dfsph.pressure_kick, "stiffness": dfsph.stiffness,
+                               "nonpressure": dfsph.nonpressure_accelerations}}
+# packed arithmetic (AT&T syntax) on 256/512-bit registers: what a vectorised pair loop does;
+# moves and xors are left out (the compiler uses packed forms of those for scalar code too)
+PACKED = re.compile(r"^\s*v(?:fn?m(?:add|sub)\d*|mul|add|sub|div|sqrt|max|min)p[sd]\s.*%([yz])mm", re.M)
+
+
+def vector_report(kernel):
+    """Per pair loop of ``kernel``: packed floating-point arithmetic on 256/512-bit registers,
+    gathers and scalar arithmetic in its machine code, compiled afresh for the signatures it
+    ran with (Numba shows no code it loaded from its cache). Packed arithmetic and gathers
+    mean LLVM vectorised the loop over neighbours; scalar only, that it runs a pair at a time."""
+    report = {}
+    for name, loop in PAIR_LOOPS[kernel].items():
+        options = {k: v for k, v in loop.targetoptions.items() if k != "nopython"}  # njit implies it
+        fresh = numba.njit(**{**options, "cache": False})(loop.py_func)
+        for signature in loop.signatures:
+            fresh.compile(signature)
+        code = "\n".join(fresh.inspect_asm(signature) for signature in fresh.signatures)
+        widths = PACKED.findall(code)
+        report[name] = {"packed_arithmetic_256": widths.count("y"), "packed_arithmetic_512": widths.count("z"),
+                        "gathers": len(re.findall(r"\bvgather", code)),
+                        "scalar_arithmetic": len(re.findall(r"^\s*v(?:fn?m(?:add|sub)\d*|mul|add|sub|div|sqrt)s[sd]\s",
+                                                            code, re.M))}
+    return report
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scene", default="dam_break_3d", help="scene name or YAML path")
@@ -136,6 +168,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=None, help="Numba threads (default: all cores)")
     p.add_argument("--all-pairs-particles", type=int, default=2000)
     p.add_argument("--json", metavar="FILE", help="also write the figures to FILE")
+    p.add_argument("--vector-report", action="store_true",
+                   help="also count the SIMD instructions of each pair loop (compiles them again: ~1 min)")
     p.add_argument("--scale", action="store_true",
                    help="one run per size in SCALE_SIZES, each in a process of its own (for its peak memory)")
     args = p.parse_args(argv)
@@ -182,6 +216,8 @@ def main(argv=None):
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "numba": numba.__version__, "numpy": np.__version__,
     }
+    if args.vector_report:
+        result["pair_loop_simd"] = vector_report(solver.scene.kernel)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

@@ -64,9 +64,8 @@ def test_pressure_kick_is_pairwise_antisymmetric():
     kappa = rng.uniform(0, 5, s.capacity)
     before = s.velocities.copy()
     fl = s.fluid
-    dfsph.pressure_kick(s._position, s._velocity, kappa[:s.n] / s.densities, s.n, s._neighbour_list, s.neighbour_slots,
-                        s._neighbour_count, s._gradient_factor, s._wall_gradient, fl.particle_mass,
-                        fl.rest_density, 0.005)
+    dfsph.pressure_kick(s._velocity, kappa[:s.n] / s.densities, s.n, s._neighbour_list, s.neighbour_slots,
+                        s._neighbour_count, s._pair_gradient, s._wall_gradient, fl.rest_density, 0.005)
     change = s.velocities - before
     assert np.abs(change).max() > 1e-3
     assert np.abs(change.sum(0)).max() < 1e-10 * np.abs(change).sum()

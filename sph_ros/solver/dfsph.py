@@ -58,13 +58,15 @@ def _factor(rho, gx, gy, gz, squares):
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma, rest_density,
-                       walls, tank, dim, table, inv_step, edges, corners, density, alpha, gradient_factor,
+                       walls, tank, dim, table, inv_step, edges, corners, density, alpha, pair_gradient,
                        wall_gradient, wall_fraction, fluid_gradient, gradient_squares):
     """ρ_i = Σ_j m W_ij (+ ρ₀ F) and α_i = ρ_i / (|Σ m ∇W|² + Σ |m ∇W|²) (0 for a lone particle).
 
     Also keeps what both solves read at these positions, so that their iterations evaluate
-    no kernel: g_ij with ∇W_ij = g_ij (x_i − x_j), in the neighbour list's slots, the walls'
-    F_i and ∇F_i (1/m), and the fluid's Σ m ∇W and Σ |m ∇W|² (α at another wall gradient)."""
+    no kernel and read no neighbour's position: m ∇W_ij in the neighbour list's slots
+    (``pair_gradient``, float32, 1/m² · kg; SPlisHSPlasH precomputes V_j ∇W_ij the same way),
+    the walls' F_i and ∇F_i (1/m), and the fluid's Σ m ∇W and Σ |m ∇W|² (α at another wall
+    gradient)."""
     for i in prange(n):
         base = i * stride
         count = neighbour_count[i]
@@ -74,9 +76,8 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
             dx, dy, dz, r2 = _separation(position, i, j)
             r = math.sqrt(r2)
             rho += mass * cubic(r, h, sigma)
-            factor = cubic_gradient_factor(r, h, sigma)
-            gradient_factor[base + c] = factor
-            g = mass * factor
+            g = mass * cubic_gradient_factor(r, h, sigma)
+            pair_gradient[base + c, 0], pair_gradient[base + c, 1], pair_gradient[base + c, 2] = g * dx, g * dy, g * dz
             gx += g * dx
             gy += g * dy
             gz += g * dz
@@ -97,24 +98,23 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def pressure_kick(position, velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, gradient_factor,
-                  wall_gradient, mass, rest_density, dt):
-    """v_i −= Δt [Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads
+def pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, pair_gradient, wall_gradient,
+                  rest_density, dt):
+    """v_i −= Δt [Σ_j (κ_i/ρ_i + κ_j/ρ_j) m ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads
     ``kappa_ratio`` = κ/ρ, divided once per particle rather than once per pair; writes v_i)."""
     for i in prange(n):
         base = i * stride
         ki = kappa_ratio[i]
         ax = ay = az = 0.0
         for c in range(neighbour_count[i]):
-            j = neighbour_list[base + c]
-            g = (ki + kappa_ratio[j]) * gradient_factor[base + c]
-            ax += g * (position[i, 0] - position[j, 0])
-            ay += g * (position[i, 1] - position[j, 1])
-            az += g * (position[i, 2] - position[j, 2])
+            k = ki + kappa_ratio[neighbour_list[base + c]]
+            ax += k * pair_gradient[base + c, 0]
+            ay += k * pair_gradient[base + c, 1]
+            az += k * pair_gradient[base + c, 2]
         wall = ki * rest_density
-        velocity[i, 0] -= dt * (mass * ax + wall * wall_gradient[i, 0])
-        velocity[i, 1] -= dt * (mass * ay + wall * wall_gradient[i, 1])
-        velocity[i, 2] -= dt * (mass * az + wall * wall_gradient[i, 2])
+        velocity[i, 0] -= dt * (ax + wall * wall_gradient[i, 0])
+        velocity[i, 1] -= dt * (ay + wall * wall_gradient[i, 1])
+        velocity[i, 2] -= dt * (az + wall * wall_gradient[i, 2])
 
 
 # the divergence solve leaves out particles with fewer neighbours than this (3D, 2D): at the
@@ -124,10 +124,9 @@ SURFACE_NEIGHBOURS = {3: 20, 2: 7}
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, gradient_factor, mass, rest_density,
-              density, alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient,
-              gradient_squares, tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa,
-              kappa_ratio):
+def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
+              alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
+              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio):
     """One iteration's κ (m²/s²) into ``kappa`` and κ/ρ into ``kappa_ratio``, from the rate of
     density change of the current v*, Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + the walls';
     returns the mean and the largest error it corrects: density solve
@@ -148,11 +147,9 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, gr
         rate = 0.0
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
-            dx, dy, dz, _ = _separation(position, i, j)
-            rate += gradient_factor[base + c] * ((velocity[i, 0] - velocity[j, 0]) * dx
-                                                 + (velocity[i, 1] - velocity[j, 1]) * dy
-                                                 + (velocity[i, 2] - velocity[j, 2]) * dz)
-        rate *= mass
+            rate += ((velocity[i, 0] - velocity[j, 0]) * pair_gradient[base + c, 0]
+                     + (velocity[i, 1] - velocity[j, 1]) * pair_gradient[base + c, 1]
+                     + (velocity[i, 2] - velocity[j, 2]) * pair_gradient[base + c, 2])
         a = alpha[i]
         if predict:
             for axis in range(3):
@@ -245,27 +242,25 @@ def _solve(s, dt, kappa_sum, divergence):
     target = settings.divergence_error_target if divergence else settings.density_error_target
     largest_allowed = math.inf if divergence else settings.max_density_error
     least = settings.divergence_min_iterations if divergence else settings.min_iterations
-    lists = (s._neighbour_list, s._stride, s._neighbour_count, s._gradient_factor)
+    lists = (s._neighbour_list, s._stride, s._neighbour_count, s._pair_gradient)
     predict = not divergence and s.scene.walls == "volume"
     kick_walls = s._predicted_wall_gradient if predict else s._wall_gradient
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
     ratio = s._kappa_ratio
     kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
     np.divide(kappa_sum[:n], s._density[:n], out=ratio[:n])
-    pressure_kick(s._position, s._velocity, ratio, n, *lists, s._wall_gradient, fl.particle_mass,
-                  fl.rest_density, dt)
+    pressure_kick(s._velocity, ratio, n, *lists, s._wall_gradient, fl.rest_density, dt)
     _, tank, dim, table, inv_step, edges, corners = s.wall_args()
     iteration = 0
     while True:
-        error, largest = stiffness(s._position, s._velocity, n, *lists, fl.particle_mass, fl.rest_density,
-                                   s._density, s._alpha, s._wall_gradient, dt, divergence, SURFACE_NEIGHBOURS[s.dim],
-                                   predict, s._wall_fraction, s._fluid_gradient, s._gradient_squares, tank, dim,
-                                   table, inv_step, fl.support_radius, edges, corners, s._predicted, kick_walls,
-                                   kappa, ratio)
+        error, largest = stiffness(s._position, s._velocity, n, *lists, fl.rest_density, s._density, s._alpha,
+                                   s._wall_gradient, dt, divergence, SURFACE_NEIGHBOURS[s.dim], predict,
+                                   s._wall_fraction, s._fluid_gradient, s._gradient_squares, tank, dim, table,
+                                   inv_step, fl.support_radius, edges, corners, s._predicted, kick_walls, kappa, ratio)
         if (iteration >= least and error < target and largest <= largest_allowed) \
                 or iteration >= settings.max_iterations:
             return iteration, error
-        pressure_kick(s._position, s._velocity, ratio, n, *lists, kick_walls, fl.particle_mass, fl.rest_density, dt)
+        pressure_kick(s._velocity, ratio, n, *lists, kick_walls, fl.rest_density, dt)
         kappa_sum[:n] += kappa[:n]
         iteration += 1
 

@@ -207,7 +207,7 @@ class Solver:
         self.n = 0
         self._capacity = 0
         self._kappa_dt = 1.0  # s: the Δt of the DFSPH warm-start sums (zero until a first step)
-        self._gradient_factor = np.zeros(0, np.float32)  # DFSPH's g_ij per list slot (dfsph.density_and_factor)
+        self._pair_gradient = np.zeros((0, 3), np.float32)  # DFSPH's m ∇W_ij per list slot (dfsph.density_and_factor)
         self._stride = self._initial_slots  # neighbour-list slots per particle; grows when one is full
         self._next_id = 0
         self._ensure_capacity(len(points))
@@ -612,11 +612,11 @@ class Solver:
             self._stride = int(most * 1.25) + 2  # grow the lists and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
         if cubic_spline:
-            if self._gradient_factor.size != self._neighbour_list.size:
-                self._gradient_factor = np.zeros(self._neighbour_list.size, np.float32)  # 4 B a slot suffice
+            if len(self._pair_gradient) != self._neighbour_list.size:  # 4 B a component suffice
+                self._pair_gradient = np.zeros((self._neighbour_list.size, 3), np.float32)
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
                                      fl.support_radius, fl.particle_mass, self.kernel_sigma, fl.rest_density,
-                                     *self.wall_args(), self._density, self._alpha, self._gradient_factor,
+                                     *self.wall_args(), self._density, self._alpha, self._pair_gradient,
                                      self._wall_gradient, self._wall_fraction, self._fluid_gradient,
                                      self._gradient_squares)
         self.pass_seconds["sort"] += t1 - t0
