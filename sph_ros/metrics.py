@@ -69,6 +69,20 @@ def oscillation_period(t, x):
     return float(np.mean(np.diff(crossings))) if len(crossings) >= 2 else math.nan
 
 
+def dominant_period(t, x, shortest, longest, samples=400):
+    """Period (s) of the sinusoid (on a straight line) that fits x(t) best in least squares,
+    searched between ``shortest`` and ``longest`` s in ``samples`` geometric steps: unlike mean
+    crossings, scatter on the signal does not add crossings that shorten it."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    best = (math.inf, math.nan)
+    for period in np.geomspace(shortest, longest, samples):
+        w = 2.0 * math.pi / period
+        basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t), t - t.mean()])
+        coefficients = np.linalg.lstsq(basis, x, rcond=None)[0]
+        best = min(best, (float(np.sum((basis @ coefficients - x) ** 2)), float(period)))
+    return best[1]
+
+
 def standing_wave_period(length, depth, g):
     """First sloshing mode of a rectangular tank (linear wave theory): 2π/√(g k tanh(k d)), k = π/L."""
     k = math.pi / length

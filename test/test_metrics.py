@@ -33,6 +33,16 @@ def test_dimensionless_front():
     assert T[0] == pytest.approx(0.5 * math.sqrt(2 * 9.82 / 0.2)) and Z[0] == pytest.approx(2.0)
 
 
+def test_dominant_period_of_a_scattered_drifting_sine():
+    """Scatter as large as half the swing adds mean crossings (their period comes out short);
+    the least-squares sinusoid on a line still finds 1.3 s."""
+    t = np.arange(0, 4.2, 1 / 60)
+    rng = np.random.default_rng(2)
+    x = -140 + 60 * np.sin(2 * np.pi * t / 1.3 + 0.4) + 5 * t + rng.normal(0, 30, len(t))
+    assert metrics.oscillation_period(t, x) < 1.0
+    assert metrics.dominant_period(t, x, 0.4, 4.0) == pytest.approx(1.3, rel=0.02)
+
+
 def test_oscillation_period_of_a_sine():
     t = np.linspace(0, 10, 4001)
     assert metrics.oscillation_period(t, 3 + np.sin(2 * np.pi * t / 1.3)) == pytest.approx(1.3, rel=1e-4)

@@ -374,6 +374,36 @@ def test_exactly_full_neighbour_list_keeps_every_neighbour():
     assert tight.neighbour_slots > entries  # a full list counts as an overflow: it grew
 
 
+def test_a_list_that_grows_mid_step_evolves_continuity_density_once():
+    """When a list overflows, the search runs again; with continuity density each search also
+    advances ρ, so the second must start from the same ρ as the first (it advanced it twice)."""
+    scene = load_scene("dam_break_3d", CONTINUITY_30)
+    wide, tight = Solver(scene), Solver(scene)
+    for s in (wide, tight):
+        s.advance(0.05)
+    # the same lists in rows just long enough for the longest: the next search overflows one
+    entries = int(wide.neighbour_counts.max()) + 1  # the list holds the particle itself too
+    rows = tight._neighbour_list.reshape(tight._capacity, tight.neighbour_slots)[:, :entries]
+    tight._neighbour_list = np.ascontiguousarray(rows).ravel()
+    tight._least_slots = tight._stride = entries
+    for s in (wide, tight):
+        s.step(0.001)
+    assert tight.neighbour_slots > entries
+    np.testing.assert_allclose(tight.densities, wide.densities, rtol=1e-12)
+
+
+def test_lists_grow_in_a_compressed_moment_and_shrink_after_it():
+    """Neighbour lists start at 1.5 × the rest lattice's neighbours, grow when one is full and
+    shrink once under half full, so a passing compression does not hold their memory."""
+    s = load_solver("dam_break_3d")
+    start = s.neighbour_slots
+    assert start == int(1.5 * 19) + 2  # the thesis lattice: 19 neighbours within h = 1.68 spacings
+    s._stride = 4 * start  # as after a compressed moment
+    s._neighbour_list = np.zeros(s._capacity * s._stride, np.int32)
+    s.step()
+    assert s.neighbour_slots == max(int(s.neighbour_counts.max() * 1.25) + 2, start) < 2 * start
+
+
 def fail_first_try(monkeypatch):
     """Make the first try of the next step report a bad state, as a blow-up would."""
     real = solver_module.integration.motion_extremes

@@ -48,6 +48,13 @@ def lattice_offsets(dim, reach):
     return out
 
 
+def lattice_neighbours(dim, spacing, radius):
+    """How many points of the lattice of ``spacing`` (m) lie closer than ``radius`` (m) to one of
+    them, itself included."""
+    offsets = lattice_offsets(dim, int(radius / spacing) + 1) * spacing
+    return int((np.linalg.norm(offsets, axis=1) < radius).sum())
+
+
 def lattice_points(lo, hi, spacing, dim, anchored=False):
     """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m):
     as many as fit, so the fluid starts at rest density, never compressed (stretching the

@@ -19,7 +19,7 @@ import numpy as np
 from . import dfsph, forces, integration, neighbours, pcisph, walls, wcsph
 from .cubic_spline import cubic_constant
 from .kernels import kernel_constants
-from .lattice import lattice_points, lattice_spacing
+from .lattice import lattice_neighbours, lattice_points, lattice_spacing
 from .parameters import FluidParameters
 from .settings import PRESSURE_SOLVERS, SOLVERS_OF_KERNEL
 
@@ -28,6 +28,9 @@ PRESSURE_STEPS = {"wcsph": wcsph.step, "pcisph": pcisph.step, "dfsph": dfsph.ste
 INCOMPRESSIBLE = ("pcisph", "dfsph")  # pressure solved for: no equation of state, no sound speed
 
 MAX_RETRIES = 6
+# neighbour-list slots to start with, per neighbour of the rest lattice: room for compression
+# (the 3D water dam break reaches 39 against 27 at rest); a full list grows and is searched again
+LIST_HEADROOM = 1.5
 STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex, specific force) and rad/s² (swirl): as for gravity
 ANGULAR_VELOCITY_LIMIT = 100.0  # rad/s, of the tank frame
@@ -158,11 +161,12 @@ class Solver:
     touches them (``set_state`` writes positions and velocities).
     """
 
-    def __init__(self, scene, neighbour_slots=64):
+    def __init__(self, scene, neighbour_slots=None):
         """``scene``: a ``sph_ros.scene.Scene``; ``neighbour_slots``: the neighbour-list length
-        per particle to start with (lists grow whenever one is full)."""
+        per particle to start with (default ``LIST_HEADROOM`` × the rest lattice's neighbours;
+        lists grow whenever one is full)."""
         self.scene = scene
-        self._initial_slots = int(neighbour_slots)
+        self._initial_slots = neighbour_slots
         self.dim = scene.dim
         self.grid = neighbours.Grid.over_tank(scene.tank_size, scene.fluid.support_radius)
         self._centre = np.array(scene.tank_size, float) / 2.0
@@ -208,7 +212,10 @@ class Solver:
         self._capacity = 0
         self._kappa_dt = 1.0  # s: the Δt of the DFSPH warm-start sums (zero until a first step)
         self._pair_gradient = np.zeros((0, 3), np.float32)  # DFSPH's m ∇W_ij per list slot (dfsph.density_and_factor)
-        self._stride = self._initial_slots  # neighbour-list slots per particle; grows when one is full
+        # neighbour-list slots per particle; grows when one is full
+        self._least_slots = int(self._initial_slots or LIST_HEADROOM * lattice_neighbours(
+            self.dim, self.spacing, fl.support_radius) + 2)
+        self._stride = self._least_slots
         self._next_id = 0
         self._ensure_capacity(len(points))
         self._append(points, np.zeros(3))
@@ -596,6 +603,7 @@ class Solver:
             # there reaches REINIT_FULL ρ₀): the free surface keeps its evolved ρ, which a short
             # kernel sum would take pressure from (the dam-break front fell behind, RMS 0.10 → 0.32)
             reinit = REINIT_FULL * fl.rest_density if continuity_dt > 0.0 and self._density_reinit_due() else np.inf
+        evolved_from = self._density[:n].copy() if continuity_dt > 0.0 else None
         while True:
             if cubic_spline:  # DFSPH: the lists here, ρ and α below
                 neighbours.build_lists(self._position, n, self._cell_start, *grid.args(), fl.support_radius,
@@ -607,10 +615,15 @@ class Solver:
                                         self._drift_velocity, self._density, self._pressure, self._pressure_term,
                                         self._volume, self._neighbour_list, self._stride, self._neighbour_count)
             most = int(self._neighbour_count[:n].max()) if n else 0
-            if most < self._stride:  # the last slot is the append's scratch: a full list overflowed
+            # the last slot is the append's scratch: a full list overflowed and grows; lists
+            # under half full (a compressed moment has passed) shrink, to no less than at the start
+            full = most >= self._stride
+            if not full and (most >= self._stride // 2 or self._stride <= self._least_slots):
                 break
-            self._stride = int(most * 1.25) + 2  # grow the lists and search again
+            self._stride = max(int(most * 1.25) + 2, self._least_slots)  # and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
+            if continuity_dt > 0.0:  # from the same ρ: the search also advanced it
+                self._density[:n] = evolved_from
         if cubic_spline:
             if len(self._pair_gradient) != self._neighbour_list.size:  # 4 B a component suffice
                 self._pair_gradient = np.zeros((self._neighbour_list.size, 3), np.float32)
