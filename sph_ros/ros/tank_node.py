@@ -30,6 +30,7 @@ import re
 import sys
 import threading
 import time
+from concurrent.futures import CancelledError  # (its TimeoutError is the built-in one since 3.11)
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -615,14 +616,16 @@ class SurfaceThread:
             t0 = time.perf_counter()
             stamp = self.node.get_clock().now()  # when its state was taken, as near as can be
             try:
-                data, vertices, triangles = self._worker.submit(
-                    messages.surface_message, snap.positions, *self._args,
-                    self._frame_id, stamp.nanoseconds).result(timeout=30)
+                future = self._worker.submit(messages.surface_message, snap.positions, *self._args,
+                                             self._frame_id, stamp.nanoseconds)
+                data, vertices, triangles = self._result(future)
             except Exception as exc:  # a worker that died or hung: say so once, the node runs on
                 if not self._stop.is_set() and not self._failed:
                     self._failed = True
                     self.node.get_logger().error(f"surface reconstruction failed: {exc!r}")
                 continue
+            if self._stop.is_set():  # the node is closing: its publisher may be gone
+                return
             self.node.surface_pub.publish(data)
             recorded += 1
             if recorded % self.node.get_parameter("mcap_decimation").value == 0:
@@ -630,6 +633,19 @@ class SurfaceThread:
             self.node.recorder.surface(snap.sim_time, stamp.nanoseconds, vertices, triangles)
             self._count += 1
             self._seconds += time.perf_counter() - t0
+
+    def _result(self, future, timeout=30.0):
+        """The worker's answer; waits in short slices so that ``stop`` ends the thread within
+        one (the node is not destroyed under a thread still publishing). TimeoutError after
+        ``timeout`` s (a hung worker); CancelledError once stopping."""
+        end = time.monotonic() + timeout
+        while not self._stop.is_set():
+            try:
+                return future.result(timeout=min(0.1, max(0.0, end - time.monotonic())))
+            except TimeoutError:
+                if time.monotonic() >= end:
+                    raise
+        raise CancelledError("the node is closing")
 
     def figures(self):
         """The surface's rate (Hz) and milliseconds a mesh since the last call (/diagnostics)."""

@@ -147,8 +147,16 @@ def check_fluid_change(scene, fluid, changes) -> FluidParameters:
 # per-particle arrays only DFSPH (the cubic spline) or only WCSPH/PCISPH (Müller's kernels) use
 DFSPH_ARRAYS = frozenset({"_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient", "_alpha", "_kappa_density",
                           "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio"})
-THESIS_ARRAYS = frozenset({"_velocity_est", "_accel_np", "_drift_velocity", "_volume", "_no_pressure",
-                           "_predicted_density", "_compression"})
+THESIS_ARRAYS = frozenset({"_velocity_est", "_volume"})
+PCISPH_ARRAYS = frozenset({"_accel_pressure", "_accel_np", "_no_pressure", "_predicted_density", "_compression"})
+VECTOR_ARRAYS = ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
+                 "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
+                 "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient")
+SCALAR_ARRAYS = ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
+                 "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
+                 "_predicted_density", "_compression", "_scratch1", "_backup_density")
+# int32: particle ids (uint32 in the cloud), neighbour counts, cells, rows
+INDEX_ARRAYS = ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order")
 
 
 class Solver:
@@ -239,31 +247,41 @@ class Solver:
         if needed > self.scene.max_particles:
             raise ParticleCapacityError(
                 f"{needed} particles would exceed max_particles = {self.scene.max_particles}")
-        cap = min(self.scene.max_particles, max(needed, int(self._capacity * GROWTH) + 64))
-        n = self.n
+        self._allocate(min(self.scene.max_particles, max(needed, int(self._capacity * GROWTH) + 64)))
 
-        def grown(old, shape, dtype=np.float64):
-            new = np.zeros(shape, dtype)
-            if old is not None and len(new):
-                new[:n] = old[:n]
+    def _uses(self, name):
+        """Whether this scene and pressure solver use the per-particle array ``name``: each
+        kernel family's own, PCISPH's only while it runs, continuity's only in its scenes."""
+        if name in DFSPH_ARRAYS:
+            return self.scene.kernel == "cubic_spline"
+        if name in THESIS_ARRAYS:
+            return self.scene.kernel != "cubic_spline"
+        if name in PCISPH_ARRAYS:
+            return self.pressure_solver == "pcisph"
+        if name == "_predicted":
+            return self.pressure_solver in INCOMPRESSIBLE
+        if name == "_drift_velocity":
+            return self.scene.density == "continuity"
+        return True
+
+    def _allocate(self, cap):
+        """Every per-particle array at ``cap`` rows (0 for one not used now, ``_uses``), the
+        first n rows kept; called when the capacity grows and when the pressure solver changes."""
+        n, old = self.n, self.__dict__
+
+        def grown(name, shape, dtype):
+            new = np.zeros(shape if self._uses(name) else (0, *shape[1:]), dtype)
+            if old.get(name) is not None and len(new) and len(old[name]):
+                new[:n] = old[name][:n]
             return new
 
-        # the arrays of one kernel's solvers only (a live switch never crosses kernels)
-        own = DFSPH_ARRAYS if self.scene.kernel == "cubic_spline" else THESIS_ARRAYS
-        unused = (DFSPH_ARRAYS | THESIS_ARRAYS) - own
-        old = self.__dict__
-        for name in ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
-                     "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
-                     "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient"):
-            setattr(self, name, grown(old.get(name), (0 if name in unused else cap, 3)))
-        for name in ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
-                     "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
-                     "_predicted_density", "_compression", "_scratch1", "_backup_density"):
-            setattr(self, name, grown(old.get(name), 0 if name in unused else cap))
-        for name in ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order"):
-            setattr(self, name, grown(old.get(name), cap, np.int64))
-        self._neighbour_list = np.zeros(cap * self._stride, np.int32)
-        self._cell_start = np.zeros(self.grid.n_cells + 1, np.int64)
+        for names, shape, dtype in ((VECTOR_ARRAYS, (cap, 3), np.float64), (SCALAR_ARRAYS, (cap,), np.float64),
+                                    (INDEX_ARRAYS, (cap,), np.int32)):
+            for name in names:
+                setattr(self, name, grown(name, shape, dtype))
+        if cap != self._capacity:
+            self._neighbour_list = np.zeros(cap * self._stride, np.int32)
+            self._cell_start = np.zeros(self.grid.n_cells + 1, np.int32)
         self._capacity = cap
 
     def _append(self, points, velocity):
@@ -398,6 +416,7 @@ class Solver:
         (``check_pressure_solver`` says what is refused)."""
         check_pressure_solver(self.scene, self.pressure_solver, name, self.max_compression())
         self.pressure_solver = name
+        self._allocate(self._capacity)  # PCISPH's arrays, or none of them
         self.evaluate(0.0)
 
     def set_state(self, positions=None, velocities=None):
