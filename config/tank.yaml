@@ -18,8 +18,8 @@
     # pressure_solver defaults to the scene's (wcsph | pcisph); settable while running
     mcap_path: ""              # .mcap to record (rosbag2-compatible); empty = off
     mcap_compression: zstd     # zstd, lz4 or none
-    mcap_decimation: 1         # record every k-th cloud
+    mcap_decimation: 1         # record every k-th cloud (and mesh)
     rerun: "off"               # off, a path ending in .rrd, serve, or a viewer address
-    rerun_decimation: 2        # log every k-th cloud to Rerun
+    rerun_decimation: 2        # log every k-th cloud (and mesh) to Rerun
     rerun_colour_field: speed  # speed, density or pressure
     rerun_segment_s: 600.0     # wall s per .rrd segment (tank.rrd, tank.001.rrd, ...); 0 = one file

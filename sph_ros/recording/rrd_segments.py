@@ -13,6 +13,7 @@ process does not load the Rerun SDK at all for a file.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import queue
 import signal
 import time
@@ -28,9 +29,9 @@ SEGMENT_QUEUE = 1024
 
 def _segment_process(items, answers, index, logger_args):
     """A segment's process: a ``RerunLogger`` on its file, fed ``(method, *args)`` from
-    ``items`` until ``None`` (or the node's end: the pipe closes), then the file is closed. ``answers`` gets
-    ``(index, None)`` once the file is open and ``(index, error text)`` on a failure.
-    SIGINT and SIGTERM are the node's to handle: it closes the segment itself."""
+    ``items`` until ``None`` (or the node's end: the pipe closes), then the file is closed.
+    ``answers`` gets ``(index, None)`` once the file is open and ``(index, error text)`` on a
+    failure. SIGINT and SIGTERM are the node's to handle: it closes the segment itself."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
@@ -40,6 +41,10 @@ def _segment_process(items, answers, index, logger_args):
         answers.put((index, f"{exc}"))
         return
     answers.put((index, None))
+    try:  # started idle (``RrdSegments._open_segment``); the writing itself keeps pace at normal priority
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:  # an unprivileged process may not leave SCHED_IDLE (RLIMIT_NICE): it writes idle
+        pass
     try:
         while True:
             try:
@@ -70,7 +75,10 @@ class RrdSegments:
         self._answers = self._context.Queue()
         self.segments, self._closing, self._current = [], [], None
         self._open_segment()
-        _, error = self._answers.get(timeout=open_timeout)  # the first file opened, or why not
+        try:
+            _, error = self._answers.get(timeout=open_timeout)  # the first file opened, or why not
+        except queue.Empty:
+            error = f"the process writing {target} did not open it within {open_timeout:g} s"
         if error is not None:
             self.close()
             raise OSError(error)
@@ -88,6 +96,9 @@ class RrdSegments:
         process = self._context.Process(target=_segment_process, name=f"sph_ros-rrd-{k}", daemon=True,
                                         args=(items, self._answers, k, (path, *self._args)))
         process.start()
+        # its start-up (Python, numpy, the Rerun SDK: about a second of CPU) only in time the
+        # node leaves: at normal priority it took the real-time factor to 0.7-0.8 for 2 s
+        os.sched_setscheduler(process.pid, os.SCHED_IDLE, os.sched_param(0))
         self._current = (process, items, path)
         self.segments.append(path)
         self._started = time.monotonic()

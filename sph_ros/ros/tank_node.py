@@ -306,13 +306,14 @@ class TankNode(Node):
         d("mcap_compression", "zstd", ParameterDescriptor(
             type=text, read_only=True, description="chunk compression of the bag: zstd, lz4 or none"))
         d("mcap_decimation", 1, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description="record every k-th particle cloud",
+            type=ParameterType.PARAMETER_INTEGER, description="record every k-th particle cloud (and surface mesh)",
             integer_range=[IntegerRange(from_value=1, to_value=10_000)]))
         d("rerun", "off", ParameterDescriptor(
             type=text, read_only=True,
             description="Rerun logging: off, a path ending in .rrd, serve (web viewer), or a viewer address"))
         d("rerun_decimation", 2, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, description="log every k-th particle cloud to Rerun",
+            type=ParameterType.PARAMETER_INTEGER,
+            description="log every k-th particle cloud (and surface mesh) to Rerun",
             integer_range=[IntegerRange(from_value=1, to_value=10_000)]))
         d("rerun_segment_s", 600.0, _float_descriptor(
             "wall seconds per .rrd segment (tank.rrd, tank.001.rrd, …), each written by a process that "
@@ -627,10 +628,11 @@ class SurfaceThread:
             if self._stop.is_set():  # the node is closing: its publisher may be gone
                 return
             self.node.surface_pub.publish(data)
-            recorded += 1
+            recorded += 1  # each recorder keeps every k-th mesh, as it keeps every k-th cloud
             if recorded % self.node.get_parameter("mcap_decimation").value == 0:
                 self.node.recorder.message(self.node.surface_pub.topic_name, data)
-            self.node.recorder.surface(snap.sim_time, stamp.nanoseconds, vertices, triangles)
+            if recorded % self.node.get_parameter("rerun_decimation").value == 0:
+                self.node.recorder.surface(snap.sim_time, stamp.nanoseconds, vertices, triangles)
             self._count += 1
             self._seconds += time.perf_counter() - t0
 
