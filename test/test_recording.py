@@ -89,17 +89,19 @@ def test_a_long_rerun_file_is_cut_into_segments_that_lose_nothing(tmp_path):
     from sph_ros.recording.rrd_segments import RrdSegments
     log = RrdSegments(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=0.5)
     positions = np.random.default_rng(0).random((50, 3))
-    stamps, writers = [], set()
+    stamps, writers = [], {}
     for i in range(60):
         stamps.append(1_000_000_000 + i * 16_666_667)
         log.log_particles(i / 60, stamps[-1], positions + i, positions[:, 0])
+        writers[log.segments[-1]] = log.writer_pid  # after each call: any of them may open a segment
         log.log_series(i / 60, stamps[-1], {"kinetic_energy_j": float(i)})
-        writers.add(log.writer_pid)
+        writers[log.segments[-1]] = log.writer_pid
         time.sleep(0.025)
     log.close()
     assert len(log.segments) >= 3 and log.segments[0] == str(tmp_path / "tank.rrd")
     assert log.segments[1] == str(tmp_path / "tank.001.rrd")
-    assert len(writers) == len(log.segments) and os.getpid() not in writers
+    assert sorted(writers) == sorted(log.segments) and os.getpid() not in writers.values()
+    assert len(set(writers.values())) == len(writers)  # a process per segment
     assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(p) for p in log.segments)  # no spare file
     seen = []
     for segment in log.segments:
