@@ -5,11 +5,12 @@ field with its SPH kernel on a grid and runs marching cubes on its iso-surface. 
 are in multiples of the particle radius r (half the rest spacing here): smoothing length 2 r
 (compact support 4 r, two spacings, the water model's own support), cubes of r and the iso
 value 0.6, splashsurf's recommendation, with its mesh clean-up (Moore & Warren 1992, "Compact
-isocontours from sampled data": vertices snapped together where marching cubes leaves slivers;
-27 % fewer triangles in the dam break for 1 ms more, the same volume). Water against a wall reaches the wall: the mesh's
-vertices are clamped to the tank box, which flattens the part beyond the wall onto it and
-keeps the mesh closed. Measured on the rest lattice of hydrostatic_3d_water (1944 particles):
-closed, enclosed volume 0.983 N m/ρ₀, 21 ms on one thread.
+isocontours from sampled data": vertices snapped together where marching cubes leaves
+slivers; 27 % fewer triangles in the dam break for 1 ms more, the same volume). Water against
+a wall reaches the wall: the mesh's vertices are clamped to the tank box, which flattens the
+part beyond the wall onto it and keeps the mesh closed. Measured on the rest lattice of
+hydrostatic_3d_water (1944 particles), before the clean-up: closed, enclosed volume
+0.983 N m/ρ₀, 21 ms on one thread.
 
 splashsurf holds Python's lock while it works (50 ms of 5000 particles blocked every other
 thread of the process in a probe), so ``SurfaceWorker`` runs it in a process of its own.

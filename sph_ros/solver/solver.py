@@ -563,10 +563,9 @@ class Solver:
         self.forcing.angular_velocity = tuple(omega)
         if not change.any() or not self.n:
             return
-        n, m = self.n, self.fluid.particle_mass
-        kick = -np.cross(change, self._position[:n] - np.asarray(where))
-        self._velocity[:n] += kick
-        self.external_impulse += np.concatenate([m * kick.sum(0), m * np.cross(self._position[:n], kick).sum(0)])
+        kick = -np.cross(change, self._position[:self.n] - np.asarray(where))
+        self._velocity[:self.n] += kick
+        self.external_impulse += self._moments(kick)
 
     def forcing_vector(self):
         """float64[FORCING_SIZE], laid out as ``forces.external_acceleration`` reads it."""
@@ -579,9 +578,12 @@ class Solver:
     def momenta(self):
         """The fluid's momentum Σ m v (kg·m/s) and angular momentum Σ x × m v about the tank-frame
         origin (kg·m²/s), six numbers (2D: per metre of depth)."""
-        n, m = self.n, self.fluid.particle_mass
-        v, x = self._velocity[:n], self._position[:n]
-        return np.concatenate([m * v.sum(0), m * np.cross(x, v).sum(0)])
+        return self._moments(self._velocity[:self.n])
+
+    def _moments(self, per_particle):
+        """(Σ m u, Σ x × m u) of one 3-vector u a particle (velocity, velocity change)."""
+        m = self.fluid.particle_mass
+        return np.concatenate([m * per_particle.sum(0), m * np.cross(self._position[:self.n], per_particle).sum(0)])
 
     # -------------------------------------------------------------- stepping
     def evaluate(self, dt_half, continuity_dt=0.0):
