@@ -1,11 +1,12 @@
 """Run a solver against the wall clock in a thread of its own (no ROS here).
 
 The thread advances the simulation one period at a time and then waits for
-the next period boundary; when a period takes longer than a period of wall
-time, it starts the next one at once and does not catch up, so lag never piles
-up and the real-time factor simply drops below 1. After each advance it
-leaves an immutable ``Snapshot`` that any other thread may read (and publish
-at a steady rate) without touching the solver.
+the next period boundary. A period that ends late by less than ``MAX_LAG``
+periods (the machine busy for a moment) is made up: the next starts at once, on
+the same schedule. A solver that cannot keep up (further behind than that)
+starts the next period at once and does not catch up, so lag never piles up and
+the real-time factor simply drops below 1. After each advance it leaves an immutable ``Snapshot`` that any other
+thread may read, or wait for (``wait_for_state``), without touching the solver.
 
 The solver is used by this thread only (its Numba parallel code must not be
 called from two threads at once): everything else reaches it through
@@ -105,6 +106,11 @@ class Request:
 # the period's end: 10 ms simulated per 16.7 ms at rest (real-time factor 0.58 without ROS);
 # with the overrun and no idling after a cut, 0.75 (node_bench: 0.47–0.49 → 0.62–0.64).
 OVERRUN = 1.25
+# A period that ended late by less than this many periods is made up from the next ones. With
+# none made up, the surface mesh's worker (10 Hz, on the same two cores) cost 0.6 of the 60
+# states a second: each late period shifted the schedule by its lateness (node_bench, 4536
+# particles: 59.97 new states/s with the surface off, 59.39 with it on).
+MAX_LAG = 1.0
 
 
 class RealtimeLoop:
@@ -120,6 +126,7 @@ class RealtimeLoop:
         self._serial = 0
         self._stats_lock = threading.Lock()
         self._reset_stats()
+        self._new_state = threading.Condition()
         self.latest = self._snapshot()
         self._thread = threading.Thread(target=self._run, name="sph_ros-solver", daemon=True)
 
@@ -150,9 +157,26 @@ class RealtimeLoop:
         self._requests.put(request)
         return request
 
+    def wait_for_state(self, after_serial, timeout):
+        """The latest snapshot once its serial differs from ``after_serial``, or None after
+        ``timeout`` s without one (a consumer that must see every state waits here rather than
+        polling, which misses one of two states that come close together)."""
+        with self._new_state:
+            if self._new_state.wait_for(lambda: self.latest.serial != after_serial, timeout):
+                return self.latest
+            return None
+
+    def _set_latest(self):
+        snap = self._snapshot()
+        with self._new_state:
+            self.latest = snap
+            self._new_state.notify_all()
+
     def stats(self):
-        """Figures since the last call: simulated and wall seconds, advances, steps, and
-        the seconds spent stepping; then starts counting anew."""
+        """Figures since the last call: simulated and wall seconds, advances, steps, the
+        seconds spent stepping and the longest advance, the advances cut at their deadline
+        (each left simulated time out) and those that ended too late to be made up (each
+        shifted the schedule); then starts counting anew."""
         with self._stats_lock:
             out = dict(self._stats, wall=time.perf_counter() - self._stats["since"])
             self._reset_stats()
@@ -160,7 +184,8 @@ class RealtimeLoop:
 
     def _reset_stats(self):
         self._stats = {"since": time.perf_counter(), "sim": 0.0, "advances": 0, "steps": 0,
-                       "step_wall": 0.0}
+                       "step_wall": 0.0, "longest_advance": 0.0, "cut": 0,
+                       "behind": 0}
 
     def _snapshot(self):
         self._serial += 1
@@ -174,7 +199,7 @@ class RealtimeLoop:
                 return
             request.run(self.solver)
             if request.changes_state:
-                self.latest = self._snapshot()
+                self._set_latest()
             request.finish()
 
     def _run(self):
@@ -194,17 +219,21 @@ class RealtimeLoop:
                 if self.on_diverged:
                     self.on_diverged(exc)
             t1 = time.perf_counter()
-            self.latest = self._snapshot()
+            self._set_latest()
+            cut = self.solver.time < sim0 + self.period - 1e-12  # the advance stopped at its deadline
+            next_tick += self.period
+            now = time.perf_counter()
+            behind = now - next_tick > MAX_LAG * self.period
             with self._stats_lock:
                 st = self._stats
                 st["sim"] += self.solver.time - sim0
                 st["advances"] += 1
                 st["steps"] += self.solver.steps - steps0
                 st["step_wall"] += t1 - t0
-            cut = self.solver.time < sim0 + self.period - 1e-12  # the advance stopped at its deadline
-            next_tick += self.period
-            now = time.perf_counter()
-            if next_tick < now or cut:
-                next_tick = now  # behind: start the next period now, never catch up
-            else:
+                st["longest_advance"] = max(st["longest_advance"], t1 - t0)
+                st["cut"] += cut
+                st["behind"] += behind
+            if behind:
+                next_tick = now  # cannot keep up: start the next period now, never catch up
+            elif next_tick > now:
                 self._stop.wait(next_tick - now)

@@ -150,3 +150,82 @@ def test_a_period_whose_last_step_runs_a_little_over_is_not_cut_and_never_idles(
         st = window(loop, solver, 15, 90)
     assert st["steps"] / st["advances"] > 2.9       # the whole period, not two thirds of it
     assert 0.8 < st["sim"] / st["wall"] <= 1.0      # measured 0.93 (2 steps an advance before)
+
+
+class StallingSolver(SlowSolver):
+    """Advances in ``cost`` s, except every ``every``-th advance, which takes ``stall`` s."""
+
+    def __init__(self, cost, stall, every):
+        super().__init__(cost)
+        self.stall, self.every = stall, every
+
+    def advance(self, duration, deadline=None):
+        self.calls.append(threading.current_thread().name)
+        time.sleep(self.stall if (self.steps + 1) % self.every == 0 else self.cost)
+        self.time += duration
+        self.steps += 1
+
+
+def test_a_late_period_is_made_up_and_every_state_is_seen():
+    """One advance in five takes 1.4 periods (another process held the CPU): the next ones
+    start at once until the schedule is met again, so there is still a state every period;
+    before, each late advance shifted the schedule (here 1 in 13 states lost). A consumer
+    waiting with ``wait_for_state`` sees every one of them."""
+    period = 0.02
+    solver = StallingSolver(cost=0.1 * period, stall=1.4 * period, every=5)
+    seen, stop = [], threading.Event()
+    with running(solver, period) as loop:
+        def consume():
+            serial = loop.latest.serial
+            while not stop.is_set():
+                snap = loop.wait_for_state(serial, timeout=0.05)
+                if snap is not None:
+                    serial = snap.serial
+                    seen.append(serial)
+        consumer = threading.Thread(target=consume)
+        consumer.start()
+        st = window(loop, solver, 10, 110)
+        stop.set()
+        consumer.join()
+    assert st["advances"] / st["wall"] > 0.97 / period, st  # lost 1 in 13 before
+    assert st["behind"] == 0 and st["longest_advance"] >= 1.4 * period
+    assert np.all(np.diff(seen) == 1), "a waiting consumer missed a state"
+    assert len(seen) > 100
+
+
+def test_a_solver_that_cannot_keep_up_does_not_pile_up_lag():
+    """Every advance takes 1.5 periods: the loop falls behind, counts it, and keeps a state
+    coming each advance without waiting."""
+    period = 0.01
+    solver = SlowSolver(cost=1.5 * period)
+    with running(solver, period) as loop:
+        st = window(loop, solver, 5, 25)
+    assert st["behind"] >= 0.4 * st["advances"]  # the lag passes a period every other advance
+    assert 0.55 < st["sim"] / st["wall"] < 0.7   # 1/1.5 of real time, not less: no idling
+
+
+def test_one_stalled_step_does_not_cut_an_advance_that_has_time_left():
+    """``Solver.advance`` takes the next step to last as long as the last one or the running
+    mean, whichever is less: one step stalled by another process does not end the advance
+    early (with the last step's time alone it did), while steps that are all slow still do."""
+    solver = load_solver("dam_break_2d")
+    t0 = time.perf_counter()
+    solver.advance(0.05)
+    steps = solver.last_substeps
+    typical = (time.perf_counter() - t0) / steps
+    stall = max(0.05, 6 * steps * typical)  # past the deadline below when taken as the next step's cost
+    original, calls = solver.step, []
+
+    def stalling(every):
+        def step(dt=None):
+            calls.append(dt)
+            if len(calls) % every == 1 or every == 1:
+                time.sleep(stall)
+            return original(dt)
+        return step
+
+    for every, whole in ((10 ** 6, True), (1, False)):  # the first step only; every step
+        solver.step, calls[:] = stalling(every), []
+        start, t0 = solver.time, time.perf_counter()
+        solver.advance(0.05, deadline=t0 + stall + 3 * steps * typical)
+        assert (solver.time == pytest.approx(start + 0.05)) == whole, (every, solver.time - start)

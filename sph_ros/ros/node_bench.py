@@ -122,6 +122,8 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
             "latency_ms_median": 1e3 * lat[len(lat) // 2], "latency_ms_p95": 1e3 * lat[int(0.95 * len(lat))],
             "publish_ms_per_message": mean("publish_ms"), "step_ms_per_tick": mean("step_ms"),
             "realtime_factor": mean("realtime_factor"), "node_publish_rate_hz": mean("publish_rate_hz"),
+            "node_new_states_per_s": mean("new_states_per_s"), "step_ms_max": mean("step_ms_max"),
+            "periods_cut_per_s": mean("periods_cut"), "periods_behind_per_s": mean("periods_behind"),
             "node_cpu_percent": cpu_percent, "window_s": window, "surface_rate_hz": len(surfaces) / window,
             "surface_ms": mean("surface_ms") if values and "surface_ms" in values[0] else None,
             "recorded_mb_per_minute": {f.suffix[1:]: g / window * 60 / 1e6 for f, g in zip(files, grown)},

@@ -145,6 +145,7 @@ class TankNode(Node):
         self._safeguards_seen = 0
         self._diverged = False
         self._publish_wall, self._publishes, self._clouds_seen = 0.0, 0, 0
+        self._publish_figures = threading.Lock()  # the publisher adds to them, /diagnostics reads them
         self._last_wrench = ()
         self.loop = RealtimeLoop(solver, 1.0 / self.get_parameter("rate_hz").value,
                                  on_diverged=self._on_diverged)
@@ -182,13 +183,14 @@ class TankNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        # publishing follows the wall clock even with use_sim_time: this node makes the
-        # world; the stamps follow the node clock. The timer polls at twice the rate so that
-        # each new state goes out within half a period, once
+        # publishing follows the solver's states, on the wall clock even with use_sim_time:
+        # this node makes the world; the stamps follow the node clock
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(0.5 * self.loop.period, self._publish, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self._closing = threading.Event()
+        self._publisher = threading.Thread(target=self._publish_states, name="sph_ros-publisher", daemon=True)
         self.loop.start()
+        self._publisher.start()
         self.surface = None
         rate = self.get_parameter("surface_rate_hz").value
         if rate > 0 and scene.dim == 3:
@@ -218,6 +220,8 @@ class TankNode(Node):
     def destroy_node(self):
         if self.surface is not None:
             self.surface.stop()
+        self._closing.set()
+        self._publisher.join(5.0)
         self.loop.stop()
         self.recorder.close()
         return super().destroy_node()
@@ -382,9 +386,6 @@ class TankNode(Node):
             self.loop.submit(lambda s: s.set_pressure_solver(name))
         if "rate_hz" in values:
             self.loop.period = 1.0 / values["rate_hz"]
-            self._timer.cancel()
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(0.5 * self.loop.period, self._publish, clock=self._steady)
 
     def _apply_fluid(self, solver, changes):
         try:
@@ -508,21 +509,28 @@ class TankNode(Node):
             self._imu_until = math.inf
             self.loop.submit(lambda s: s.clear_frame_motion())
 
-    def _publish(self):
-        """Publish the latest state if it is new (each state once, stamped when first seen)."""
-        self._lapse_commands()
-        snap = self.loop.latest
-        if snap.serial == self._published_serial:
-            return
+    def _publish_states(self):
+        """Publish each new state once, as the solver thread leaves it (a timer polling at
+        twice the rate missed one of two states that came close together), and lapse the
+        commands; a thread of its own, so that no callback delays a state."""
+        while not self._closing.is_set():
+            snap = self.loop.wait_for_state(self._published_serial, timeout=0.05)
+            self._lapse_commands()
+            if snap is not None and not self._closing.is_set():
+                self._publish(snap)
+
+    def _publish(self, snap):
+        """Publish ``snap``, stamped when first seen."""
         t0 = time.perf_counter()
         self._published_serial, self._stamp = snap.serial, self.get_clock().now().to_msg()
         fields = [f for f in self.get_parameter("point_fields").value if f]
         cloud = messages.point_cloud(messages.cloud_columns(snap, fields), self._header(self._stamp))
         self.cloud_pub.publish(cloud)
-        self._publishes += 1
         self._record_cloud(cloud, snap)
         self._publish_wrench(snap)
-        self._publish_wall += time.perf_counter() - t0
+        with self._publish_figures:
+            self._publishes += 1
+            self._publish_wall += time.perf_counter() - t0
 
     def _publish_wrench(self, snap):
         """The load on the tank since the last published state (momentum balance,
@@ -552,6 +560,9 @@ class TankNode(Node):
 
     def _publish_diagnostics(self):
         st, snap = self.loop.stats(), self.loop.latest
+        with self._publish_figures:
+            publish_wall, publishes = self._publish_wall, self._publishes
+            self._publish_wall, self._publishes = 0.0, 0
         rtf = st["sim"] / st["wall"]
         safeguards = snap.steps_redone + snap.dt_min_hits
         level, message = DiagnosticStatus.OK, "running"
@@ -566,8 +577,10 @@ class TankNode(Node):
         values = {"particles": len(snap.positions), "dt_s": snap.dt,
                   "substeps_per_period": st["steps"] / max(st["advances"], 1),
                   "step_ms": 1e3 * st["step_wall"] / max(st["advances"], 1),
-                  "publish_ms": 1e3 * self._publish_wall / max(self._publishes, 1),
-                  "publish_rate_hz": self._publishes / st["wall"],
+                  "step_ms_max": 1e3 * st["longest_advance"], "periods_cut": st["cut"],
+                  "periods_behind": st["behind"],
+                  "publish_ms": 1e3 * publish_wall / max(publishes, 1),
+                  "publish_rate_hz": publishes / st["wall"],
                   "new_states_per_s": st["advances"] / st["wall"], "realtime_factor": rtf,
                   "max_density_error": snap.max_density_error, "mean_density_error": snap.mean_density_error,
                   "max_compression": snap.max_compression, "kinetic_energy_j": snap.kinetic_energy,
@@ -581,7 +594,6 @@ class TankNode(Node):
                   "dt_min_hits": snap.dt_min_hits, "recorder_dropped": self.recorder.dropped}
         if self.surface is not None:
             values.update(self.surface.figures())
-        self._publish_wall, self._publishes = 0.0, 0
         diag = messages.diagnostics(self._header(), self._status_name, level, message, values)
         self.diag_pub.publish(diag)
         self.recorder.message(self.diag_pub.topic_name, serialize_message(diag))

@@ -32,6 +32,7 @@ MAX_RETRIES = 6
 # (the 3D water dam break reaches 39 against 27 at rest); a full list grows and is searched again
 LIST_HEADROOM = 1.5
 STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
+STEP_WALL_WEIGHT = 0.1  # weight of the latest step in the running mean of step wall times (``advance``)
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex, specific force) and rad/s² (swirl): as for gravity
 ANGULAR_VELOCITY_LIMIT = 100.0  # rad/s, of the tank frame
 # the Coriolis term −2ω × v turns a velocity by 2|ω|Δt per explicit step; Δt keeps that small
@@ -230,6 +231,7 @@ class Solver:
         self.time = 0.0
         self.last_dt = 0.0
         self.last_substeps = 0
+        self._step_wall = None  # s, a step's typical wall time (``advance``'s deadline)
         self.steps = 0
         self.retries = 0          # steps redone with a smaller Δt after a non-finite state
         self.dt_floor_hits = 0    # adaptive steps that wanted less than dt_min
@@ -791,10 +793,12 @@ class Solver:
         landing step threw particles at 20–57 m/s); returns the number of steps.
 
         ``deadline`` (a ``time.perf_counter()`` value) stops early, after at least one
-        step, once the next step would likely end after it (it would take as long as the
-        last one), leaving the rest of ``duration`` unsimulated: a real-time caller then
-        falls behind in simulated time instead of piling up lag, and gets a state each
-        period."""
+        step, once the next step would likely end after it, leaving the rest of ``duration``
+        unsimulated: a real-time caller then falls behind in simulated time instead of piling
+        up lag, and gets a state each period. The next step is taken to last as long as the
+        last one or the running mean of steps (α = ``STEP_WALL_WEIGHT``), whichever is less:
+        one step stalled by another process (10–20 ms against 1 ms) then does not cut a
+        period the solver has time to finish."""
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be finite and ≥ 0, got {duration}")
         end = self.time + duration
@@ -806,7 +810,10 @@ class Solver:
             self.step(stable if left > 2.0 * stable else left / max(1, math.ceil(left / stable - STEP_ROUNDING)))
             substeps += 1
             now = time.perf_counter()
-            if deadline is not None and now + (now - t0) > deadline:
+            last = now - t0
+            typical = last if self._step_wall is None else self._step_wall
+            self._step_wall = typical + STEP_WALL_WEIGHT * (last - typical)
+            if deadline is not None and now + min(last, typical) > deadline:
                 break
         if substeps and self.time >= end - 1e-12:
             self.time = end  # remove the rounding of the summed steps
