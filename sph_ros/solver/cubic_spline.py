@@ -26,37 +26,37 @@ def cubic_constant(dim, h):
 
 @njit(inline="always", cache=True)
 def cubic(r, h, sigma):
-    """W(r), 1/m^dim."""
+    """W(r), 1/m^dim. Written as σ (2 s³ − 8 a³), s = max(1 − q, 0), a = max(½ − q, 0), which
+    equals both branches above and has none, so that the pair loops vectorise."""
     q = r / h
-    if q >= 1.0:
-        return 0.0
-    if q <= 0.5:
-        return sigma * (6.0 * q * q * (q - 1.0) + 1.0)
-    s = 1.0 - q
-    return sigma * 2.0 * s * s * s
+    s = max(1.0 - q, 0.0)
+    a = max(0.5 - q, 0.0)
+    return sigma * (2.0 * s * s * s - 8.0 * a * a * a)
+
+
+# r below which a pair is the particle with itself (m): g's numerator is exactly 0 there
+_SELF = 1e-30
 
 
 @njit(inline="always", cache=True)
 def cubic_gradient_factor(r, h, sigma):
-    """g such that ∇W = g · r (vector r = x_i − x_j): g = W'(r)/r, 1/m^(dim+2); 0 at r = 0."""
+    """g such that ∇W = g · r (vector r = x_i − x_j): g = W'(r)/r = σ (24 a² − 6 s²)/(h r),
+    1/m^(dim+2) (for q ≤ ½ that is σ (18q − 12)/h²); 0 at r = 0 (24/4 − 6 = 0 exactly), branch-free
+    as ``cubic``."""
     q = r / h
-    if q >= 1.0 or r <= 0.0:
-        return 0.0
-    if q <= 0.5:
-        return sigma * (18.0 * q - 12.0) / (h * h)        # W' = σ/h (18q² − 12q), over r = qh
-    s = 1.0 - q
-    return -6.0 * sigma * s * s / (h * r)
+    s = max(1.0 - q, 0.0)
+    a = max(0.5 - q, 0.0)
+    return sigma * (24.0 * a * a - 6.0 * s * s) / (h * max(r, _SELF))
 
 
 @njit(inline="always", cache=True)
 def cubic_laplacian(r, h, sigma, dim):
-    """∇²W = W'' + (dim − 1) W'/r, 1/m^(dim+2) (the colour-field curvature of surface tension)."""
+    """∇²W = W'' + (dim − 1) W'/r, 1/m^(dim+2) (the colour-field curvature of surface tension):
+    W'' = σ/h² (12 s − 48 a) (for q ≤ ½: 36q − 12) and W'/r = σ/h² (18q − 12) for q ≤ ½ (its
+    limit at r = 0, where a particle's own term needs it), −6 s²/q beyond; the two are selected,
+    not branched to, so that the pair loop vectorises."""
     q = r / h
-    if q >= 1.0:
-        return 0.0
-    if q <= 0.5:
-        # W' = σ/h (18q² − 12q), W'' = σ/h² (36q − 12); W'/r = σ/h² (18q − 12)
-        return sigma / (h * h) * ((36.0 * q - 12.0) + (dim - 1.0) * (18.0 * q - 12.0))
-    s = 1.0 - q
-    # W' = −6σ/h s², W'' = 12σ/h² s
-    return sigma / (h * h) * (12.0 * s - (dim - 1.0) * 6.0 * s * s / q)
+    s = max(1.0 - q, 0.0)
+    a = max(0.5 - q, 0.0)
+    slope = 18.0 * q - 12.0 if q <= 0.5 else -6.0 * s * s / max(q, 0.5)
+    return sigma / (h * h) * ((12.0 * s - 48.0 * a) + (dim - 1.0) * slope)

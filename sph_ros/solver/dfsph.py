@@ -77,7 +77,7 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
             r = math.sqrt(r2)
             rho += mass * cubic(r, h, sigma)
             g = mass * cubic_gradient_factor(r, h, sigma)
-            pair_gradient[base + c, 0], pair_gradient[base + c, 1], pair_gradient[base + c, 2] = g * dx, g * dy, g * dz
+            pair_gradient[0, base + c], pair_gradient[1, base + c], pair_gradient[2, base + c] = g * dx, g * dy, g * dz
             gx += g * dx
             gy += g * dy
             gz += g * dz
@@ -108,9 +108,9 @@ def pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_co
         ax = ay = az = 0.0
         for c in range(neighbour_count[i]):
             k = ki + kappa_ratio[neighbour_list[base + c]]
-            ax += k * pair_gradient[base + c, 0]
-            ay += k * pair_gradient[base + c, 1]
-            az += k * pair_gradient[base + c, 2]
+            ax += k * pair_gradient[0, base + c]
+            ay += k * pair_gradient[1, base + c]
+            az += k * pair_gradient[2, base + c]
         wall = ki * rest_density
         velocity[i, 0] -= dt * (ax + wall * wall_gradient[i, 0])
         velocity[i, 1] -= dt * (ay + wall * wall_gradient[i, 1])
@@ -147,9 +147,9 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
         rate = 0.0
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
-            rate += ((velocity[i, 0] - velocity[j, 0]) * pair_gradient[base + c, 0]
-                     + (velocity[i, 1] - velocity[j, 1]) * pair_gradient[base + c, 1]
-                     + (velocity[i, 2] - velocity[j, 2]) * pair_gradient[base + c, 2])
+            rate += ((velocity[i, 0] - velocity[j, 0]) * pair_gradient[0, base + c]
+                     + (velocity[i, 1] - velocity[j, 1]) * pair_gradient[1, base + c]
+                     + (velocity[i, 2] - velocity[j, 2]) * pair_gradient[2, base + c])
         a = alpha[i]
         if predict:
             for axis in range(3):

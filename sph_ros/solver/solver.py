@@ -220,7 +220,7 @@ class Solver:
         self.n = 0
         self._capacity = 0
         self._kappa_dt = 1.0  # s: the Δt of the DFSPH warm-start sums (zero until a first step)
-        self._pair_gradient = np.zeros((0, 3), np.float32)  # DFSPH's m ∇W_ij per list slot (dfsph.density_and_factor)
+        self._pair_gradient = np.zeros((3, 0), np.float32)  # DFSPH's m ∇W_ij per list slot (dfsph.density_and_factor)
         # neighbour-list slots per particle; grows when one is full
         self._least_slots = int(self._initial_slots or LIST_HEADROOM * lattice_neighbours(
             self.dim, self.spacing, fl.support_radius) + 2)
@@ -648,8 +648,8 @@ class Solver:
             if continuity_dt > 0.0:  # from the same ρ: the search also advanced it
                 self._density[:n] = evolved_from
         if cubic_spline:
-            if len(self._pair_gradient) != self._neighbour_list.size:  # 4 B a component suffice
-                self._pair_gradient = np.zeros((self._neighbour_list.size, 3), np.float32)
+            if self._pair_gradient.shape[1] != self._neighbour_list.size:  # 4 B a component suffice
+                self._pair_gradient = np.zeros((3, self._neighbour_list.size), np.float32)
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
                                      fl.support_radius, fl.particle_mass, self.kernel_sigma, fl.rest_density,
                                      *self.wall_args(), self._density, self._alpha, self._pair_gradient,
