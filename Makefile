@@ -18,8 +18,11 @@ $(STAMP): requirements.txt
 	touch $(VENV)/COLCON_IGNORE
 	rm -f $(VENV)/.installed-* && touch $@
 
+# Numba keys a cached function on its own file only: a kernel inlined from another module
+# that changed would be served stale, so a rebuild starts the installed cache afresh
 $(BUILD_STAMP): $(STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && colcon --log-base log build
+	find install -name '*.nbi' -delete -o -name '*.nbc' -delete
 	touch $@
 
 build: $(BUILD_STAMP)
