@@ -225,6 +225,22 @@ def test_the_surface_encloses_the_water(ros):
         assert stop(proc) == 0, output(proc)
 
 
+def test_the_surface_keeps_coming_when_the_solver_is_behind(ros):
+    """The water dam break at its 4536 particles runs behind real time on 2 cores (factor
+    ~0.7): the solver leaves no idle CPU, and the idle-priority worker made 0.2 meshes a
+    second. A mesh kept waiting half a second now makes the solver thread wait for it."""
+    proc = start("tank", "-p", "scene:=dam_break_3d_water", "-p", "surface_rate_hz:=10.0", "-r", "__ns:=/behind")
+    probe = RobotProbe("behind_probe", "/behind/tank")
+    try:
+        assert probe.until(lambda: len(probe.surfaces) >= 1, 180), output(proc)
+        probe.surfaces.clear()
+        probe.until(lambda: False, 5.0)
+        assert len(probe.surfaces) >= 4, f"{len(probe.surfaces)} meshes in 5 s"  # measured 1.8 a second
+    finally:
+        probe.node.destroy_node()
+        assert stop(proc) == 0, output(proc)
+
+
 # what each RViz display of rviz/tank.rviz subscribes to (rviz_default_plugins)
 RVIZ_DISPLAY_TYPES = {"rviz_default_plugins/PointCloud2": "sensor_msgs/msg/PointCloud2",
                       "rviz_default_plugins/Marker": "visualization_msgs/msg/Marker",

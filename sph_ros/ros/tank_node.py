@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 from concurrent.futures import CancelledError  # (its TimeoutError is the built-in one since 3.11)
+from concurrent.futures import wait as wait_for_futures
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -601,10 +602,20 @@ class TankNode(Node):
                              {"realtime_factor": rtf, "substeps": values["substeps_per_period"]})
 
 
+# s a mesh waits for the CPU time the solver leaves; then the solver thread waits for it (up
+# to SURFACE_HOLD_S). A solver behind real time leaves none: the water tank (real-time factor
+# 0.75) got 0.2 meshes a second from the idle-priority worker
+SURFACE_STARVED_S = 0.5
+SURFACE_HOLD_S = 1.0
+
+
 class SurfaceThread:
     """Publishes the water surface of the latest state at ``rate`` Hz. splashsurf runs in a
     process of its own (``SurfaceWorker``): it holds Python's lock while it works, which in
-    this process would stall the publisher. A late mesh skips ahead to the latest state."""
+    this process would stall the publisher. A late mesh skips ahead to the latest state. The
+    worker takes only the CPU time the solver leaves; a mesh kept waiting SURFACE_STARVED_S
+    (the solver behind real time, busy on every core) makes the solver thread wait for it,
+    so that the surface still comes about twice a second at a cost of one mesh's time."""
 
     def __init__(self, node, rate):
         self.node, self.period = node, 1.0 / rate
@@ -613,6 +624,7 @@ class SurfaceThread:
         self._frame_id = node.get_parameter("frame_id").value
         self._stop = threading.Event()
         self._count, self._seconds, self._since, self._failed = 0, 0.0, time.monotonic(), False
+        self._holds = 0  # meshes the solver thread waited for
         self._worker = SurfaceWorker()
         self._thread = threading.Thread(target=self._run, name="sph_ros-surface", daemon=True)
         self._thread.start()
@@ -652,21 +664,29 @@ class SurfaceThread:
         """The worker's answer; waits in short slices so that ``stop`` ends the thread within
         one (the node is not destroyed under a thread still publishing). TimeoutError after
         ``timeout`` s (a hung worker); CancelledError once stopping."""
-        end = time.monotonic() + timeout
+        now = time.monotonic()
+        end, starved = now + timeout, now + SURFACE_STARVED_S
         while not self._stop.is_set():
             try:
                 return future.result(timeout=min(0.1, max(0.0, end - time.monotonic())))
             except TimeoutError:
-                if time.monotonic() >= end:
+                now = time.monotonic()
+                if now >= end:
                     raise
+                if now >= starved:
+                    starved = math.inf
+                    self._holds += 1
+                    self.node.loop.submit(lambda solver: wait_for_futures([future], SURFACE_HOLD_S),
+                                          changes_state=False)
         raise CancelledError("the node is closing")
 
     def figures(self):
-        """The surface's rate (Hz) and milliseconds a mesh since the last call (/diagnostics)."""
+        """The surface's rate (Hz), milliseconds a mesh and the meshes the solver waited for,
+        since the last call (/diagnostics)."""
         now = time.monotonic()
         out = {"surface_rate_hz": self._count / max(now - self._since, 1e-9),
-               "surface_ms": 1e3 * self._seconds / max(self._count, 1)}
-        self._count, self._seconds, self._since = 0, 0.0, now
+               "surface_ms": 1e3 * self._seconds / max(self._count, 1), "surface_holds": self._holds}
+        self._count, self._seconds, self._since, self._holds = 0, 0.0, now, 0
         return out
 
     def stop(self):
