@@ -205,15 +205,19 @@ def test_a_solver_that_cannot_keep_up_does_not_pile_up_lag():
 
 
 def test_one_stalled_step_does_not_cut_an_advance_that_has_time_left():
-    """``Solver.advance`` takes the next step to last as long as the last one or the running
-    mean, whichever is less: one step stalled by another process does not end the advance
+    """``Solver.advance`` takes the next step to last as long as the last one or the median
+    of the last few, whichever is less: one step stalled by another process does not end the advance
     early (with the last step's time alone it did), while steps that are all slow still do."""
     solver = load_solver("dam_break_2d")
+    solver.advance(0.05)  # compiled (a fresh clone's first steps compile: seconds each)
     t0 = time.perf_counter()
     solver.advance(0.05)
     steps = solver.last_substeps
     typical = (time.perf_counter() - t0) / steps
-    stall = max(0.05, 6 * steps * typical)  # past the deadline below when taken as the next step's cost
+    stall = max(0.1, 6 * steps * typical)  # past the deadline below when taken as the next step's cost
+    # time left for the rest: generous, since a step after a long sleep wakes the Numba threads
+    # (a few ms here) and a sleep may overrun
+    margin = max(0.03, 3 * steps * typical)
     original, calls = solver.step, []
 
     def stalling(every):
@@ -227,5 +231,5 @@ def test_one_stalled_step_does_not_cut_an_advance_that_has_time_left():
     for every, whole in ((10 ** 6, True), (1, False)):  # the first step only; every step
         solver.step, calls[:] = stalling(every), []
         start, t0 = solver.time, time.perf_counter()
-        solver.advance(0.05, deadline=t0 + stall + 3 * steps * typical)
+        solver.advance(0.05, deadline=t0 + stall + margin)
         assert (solver.time == pytest.approx(start + 0.05)) == whole, (every, solver.time - start)

@@ -11,7 +11,9 @@ tries ``SimulationDiverged`` is raised.
 from __future__ import annotations
 
 import math
+import statistics
 import time
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -32,7 +34,7 @@ MAX_RETRIES = 6
 # (the 3D water dam break reaches 39 against 27 at rest); a full list grows and is searched again
 LIST_HEADROOM = 1.5
 STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
-STEP_WALL_WEIGHT = 0.1  # weight of the latest step in the running mean of step wall times (``advance``)
+STEP_WALL_WINDOW = 8  # steps whose median wall time ``advance`` takes as a step's typical cost
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex, specific force) and rad/s² (swirl): as for gravity
 ANGULAR_VELOCITY_LIMIT = 100.0  # rad/s, of the tank frame
 # the Coriolis term −2ω × v turns a velocity by 2|ω|Δt per explicit step; Δt keeps that small
@@ -231,7 +233,7 @@ class Solver:
         self.time = 0.0
         self.last_dt = 0.0
         self.last_substeps = 0
-        self._step_wall = None  # s, a step's typical wall time (``advance``'s deadline)
+        self._step_walls = deque(maxlen=STEP_WALL_WINDOW)  # s, the last steps' wall times (``advance``)
         self.steps = 0
         self.retries = 0          # steps redone with a smaller Δt after a non-finite state
         self.dt_floor_hits = 0    # adaptive steps that wanted less than dt_min
@@ -796,9 +798,9 @@ class Solver:
         step, once the next step would likely end after it, leaving the rest of ``duration``
         unsimulated: a real-time caller then falls behind in simulated time instead of piling
         up lag, and gets a state each period. The next step is taken to last as long as the
-        last one or the running mean of steps (α = ``STEP_WALL_WEIGHT``), whichever is less:
-        one step stalled by another process (10–20 ms against 1 ms) then does not cut a
-        period the solver has time to finish."""
+        last one or the median of the last ``STEP_WALL_WINDOW``, whichever is less: one step
+        stalled by another process (10–20 ms against 1 ms) then does not cut a period the
+        solver has time to finish, and a first step that compiled is soon forgotten."""
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be finite and ≥ 0, got {duration}")
         end = self.time + duration
@@ -811,9 +813,8 @@ class Solver:
             substeps += 1
             now = time.perf_counter()
             last = now - t0
-            typical = last if self._step_wall is None else self._step_wall
-            self._step_wall = typical + STEP_WALL_WEIGHT * (last - typical)
-            if deadline is not None and now + min(last, typical) > deadline:
+            self._step_walls.append(last)
+            if deadline is not None and now + min(last, statistics.median(self._step_walls)) > deadline:
                 break
         if substeps and self.time >= end - 1e-12:
             self.time = end  # remove the rounding of the summed steps
