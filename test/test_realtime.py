@@ -170,7 +170,8 @@ def test_a_late_period_is_made_up_and_every_state_is_seen():
     """One advance in five takes 1.4 periods (another process held the CPU): the next ones
     start at once until the schedule is met again, so there is still a state every period;
     before, each late advance shifted the schedule (here 1 in 13 states lost). A consumer
-    waiting with ``wait_for_state`` sees every one of them."""
+    waiting with ``wait_for_state`` sees nearly all of them: it gets the latest, so one that
+    wakes after two states (2 ms apart here, while catching up) sees the second only."""
     period = 0.02
     solver = StallingSolver(cost=0.1 * period, stall=1.4 * period, every=5)
     seen, stop = [], threading.Event()
@@ -189,8 +190,8 @@ def test_a_late_period_is_made_up_and_every_state_is_seen():
         consumer.join()
     assert st["advances"] / st["wall"] > 0.97 / period, st  # lost 1 in 13 before
     assert st["behind"] == 0 and st["longest_advance"] >= 1.4 * period
-    assert np.all(np.diff(seen) == 1), "a waiting consumer missed a state"
-    assert len(seen) > 100
+    assert len(seen) > 100 and np.all(np.diff(seen) >= 1)
+    assert len(seen) >= 0.97 * (seen[-1] - seen[0] + 1), "a waiting consumer missed states"
 
 
 def test_a_solver_that_cannot_keep_up_does_not_pile_up_lag():

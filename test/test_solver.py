@@ -310,11 +310,16 @@ def test_non_finite_step_is_redone_smaller(monkeypatch):
     assert np.isfinite(s.positions).all() and np.isfinite(s.velocities).all()
 
 
-def test_redone_step_restores_evolved_density(monkeypatch):
-    """With the continuity equation density is state: a redone step starts again from the
-    step's own densities, so it ends exactly where a clean step of Δt/4 ends."""
-    over = {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 300.0}}
-    clean, redone = load_solver("dam_break_2d", over), load_solver("dam_break_2d", over)
+@pytest.mark.parametrize("scene, over", [
+    ("dam_break_2d", {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 300.0}}),
+    ("dam_break_2d", {"fluid": {"stiffness": 300.0}}),
+    ("dam_break_2d_water", {})])
+def test_redone_step_ends_where_a_clean_smaller_step_ends(monkeypatch, scene, over):
+    """A redone step starts again from the step's own state, so it ends exactly where a
+    clean step of Δt/4 ends. With the continuity equation density is state and is restored;
+    a kernel-sum density is not kept for a retry but summed again from the restored
+    positions."""
+    clean, redone = load_solver(scene, over), load_solver(scene, over)
     for s in (clean, redone):
         s.advance(0.05)
     clean.step(0.0002)
@@ -324,7 +329,7 @@ def test_redone_step_restores_evolved_density(monkeypatch):
     ia, ib = np.argsort(clean.particle_ids), np.argsort(redone.particle_ids)
     np.testing.assert_array_equal(clean.densities[ia], redone.densities[ib])
     np.testing.assert_array_equal(clean.positions[ia], redone.positions[ib])
-    assert not np.allclose(clean.densities, clean.fluid.rest_density)  # density did evolve
+    assert not np.allclose(clean.densities, clean.fluid.rest_density)  # density did change
 
 
 def test_divergence_raises_and_keeps_last_finite_state(monkeypatch):

@@ -33,6 +33,9 @@ MAX_RETRIES = 6
 # neighbour-list slots to start with, per neighbour of the rest lattice: room for compression
 # (the 3D water dam break reaches 39 against 27 at rest); a full list grows and is searched again
 LIST_HEADROOM = 1.5
+# a full list grows to this many times its most neighbours (+2): more would be memory (a slot
+# is 4 B a particle), less a search repeated more often while a collapse compresses
+LIST_GROWTH = 1.15
 STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
 STEP_WALL_WINDOW = 8  # steps whose median wall time ``advance`` takes as a step's typical cost
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex, specific force) and rad/s² (swirl): as for gravity
@@ -53,7 +56,10 @@ STIFFNESS_RAMP_S = 1.0
 MAX_TRAVEL = 1.0
 MAX_DENSITY_RATIO = 50.0
 REINIT_FULL = 0.97  # a kernel sum this close to ρ₀ marks a full neighbourhood (``density_reinit_steps``)
-STATE = ("position", "velocity", "accel", "density")  # what a redone step restores
+# what a redone step restores (the density only where it is evolved: a kernel sum comes back
+# from the restored positions, ``sort_and_density``; DFSPH's warm starts, which a failed try
+# has added to)
+STATE = ("position", "velocity", "accel")
 GROWTH = 1.5  # capacity grows by this factor, so droplets cost amortised O(1) per particle
 
 
@@ -149,7 +155,8 @@ def check_fluid_change(scene, fluid, changes) -> FluidParameters:
 
 # per-particle arrays only DFSPH (the cubic spline) or only WCSPH/PCISPH (Müller's kernels) use
 DFSPH_ARRAYS = frozenset({"_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient", "_alpha", "_kappa_density",
-                          "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio"})
+                          "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
+                          "_backup_kappa_density", "_backup_kappa_divergence"})
 THESIS_ARRAYS = frozenset({"_velocity_est", "_volume"})
 PCISPH_ARRAYS = frozenset({"_accel_pressure", "_accel_np", "_no_pressure", "_predicted_density", "_compression"})
 VECTOR_ARRAYS = ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
@@ -157,9 +164,10 @@ VECTOR_ARRAYS = ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est
                  "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient")
 SCALAR_ARRAYS = ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
                  "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
-                 "_predicted_density", "_compression", "_scratch1", "_backup_density")
+                 "_predicted_density", "_compression", "_scratch1", "_backup_density", "_backup_kappa_density",
+                 "_backup_kappa_divergence")
 # int32: particle ids (uint32 in the cloud), neighbour counts, cells, rows
-INDEX_ARRAYS = ("_ids", "_scratch_ids", "_neighbour_count", "_cell", "_order")
+INDEX_ARRAYS = ("_ids", "_scratch_ids", "_neighbour_count", "_order")
 
 
 class Solver:
@@ -264,7 +272,7 @@ class Solver:
             return self.pressure_solver == "pcisph"
         if name == "_predicted":
             return self.pressure_solver in INCOMPRESSIBLE
-        if name == "_drift_velocity":
+        if name in ("_drift_velocity", "_backup_density"):
             return self.scene.density == "continuity"
         return True
 
@@ -606,7 +614,8 @@ class Solver:
         ``continuity_dt`` s, 0 keeping it) and pressure at the current positions."""
         t0 = time.perf_counter()
         n, grid = self.n, self.grid
-        neighbours.sort_by_cell(self._position, n, grid, self._cell, self._cell_start, self._order)
+        # the ids' scratch holds the cells until the ids are permuted into it below
+        neighbours.sort_by_cell(self._position, n, grid, self._scratch_ids, self._cell_start, self._order)
         rows = [("_position", "_scratch3"), ("_velocity", "_scratch3"), ("_accel", "_scratch3"),
                 ("_ids", "_scratch_ids"), ("_density", "_scratch1")]
         if self.continuity_density:
@@ -645,7 +654,7 @@ class Solver:
             full = most >= self._stride
             if not full and (most >= self._stride // 2 or self._stride <= self._least_slots):
                 break
-            self._stride = max(int(most * 1.25) + 2, self._least_slots)  # and search again
+            self._stride = max(int(most * LIST_GROWTH) + 2, self._least_slots)  # and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
             if continuity_dt > 0.0:  # from the same ρ: the search also advanced it
                 self._density[:n] = evolved_from
@@ -659,6 +668,13 @@ class Solver:
                                      self._gradient_squares)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
+
+    def _restored_state(self):
+        """``STATE`` and what this scene and pressure solver add to it for a redone step."""
+        extra = ("density",) if self.scene.density == "continuity" else ()
+        if self.pressure_solver == "dfsph":
+            extra += ("kappa_density", "kappa_divergence")
+        return STATE + extra
 
     def _density_reinit_due(self):
         """Whether this step's evolved density is replaced by the kernel sum (every
@@ -741,9 +757,10 @@ class Solver:
         returns the Δt actually taken."""
         dt = self._next_dt() if dt is None else self._checked_dt(dt)
         n = self.n
-        for name in STATE:
+        state = self._restored_state()
+        for name in state:
             np.copyto(getattr(self, f"_backup_{name}")[:n], getattr(self, f"_{name}")[:n])
-        backup_ids = self._ids[:n].copy()
+        backup_ids, kappa_dt = self._ids[:n].copy(), self._kappa_dt
         # what gravity, the frame and the user's forcing exert in this step, taken at its start
         # (as the symplectic Euler of DFSPH and PCISPH applies it; WCSPH's leap-frog averages
         # the step's two ends, which differ only while the load changes); a retry starts there too
@@ -758,9 +775,9 @@ class Solver:
                 self.last_dt = dt
                 self._ramp_stiffness(dt)
                 return dt
-            for name in STATE:
+            for name in state:
                 np.copyto(getattr(self, f"_{name}")[:n], getattr(self, f"_backup_{name}")[:n])
-            self._ids[:n] = backup_ids
+            self._ids[:n], self._kappa_dt = backup_ids, kappa_dt
             # the failed try re-sorted the rows: lists, volumes and p/ρ² must match the restored
             # rows again (continuity density and PCISPH read them); an evolved ρ is kept as
             # restored, a summed one comes out as it was
