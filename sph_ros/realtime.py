@@ -5,8 +5,9 @@ the next period boundary. A period that ends late by less than ``MAX_LAG``
 periods (the machine busy for a moment) is made up: the next starts at once, on
 the same schedule. A solver that cannot keep up (further behind than that)
 starts the next period at once and does not catch up, so lag never piles up and
-the real-time factor simply drops below 1. After each advance it leaves an immutable ``Snapshot`` that any other
-thread may read, or wait for (``wait_for_state``), without touching the solver.
+the real-time factor simply drops below 1. After each advance it leaves an
+immutable ``Snapshot`` that any other thread may read, or wait for
+(``wait_for_state``), without touching the solver.
 
 The solver is used by this thread only (its Numba parallel code must not be
 called from two threads at once): everything else reaches it through
@@ -159,8 +160,9 @@ class RealtimeLoop:
 
     def wait_for_state(self, after_serial, timeout):
         """The latest snapshot once its serial differs from ``after_serial``, or None after
-        ``timeout`` s without one (a consumer that must see every state waits here rather than
-        polling, which misses one of two states that come close together)."""
+        ``timeout`` s without one. A consumer waiting here wakes with each new state; only one
+        that wakes after two states has come sees the second alone (a timer polling at twice
+        the rate missed one of two states that came close together)."""
         with self._new_state:
             if self._new_state.wait_for(lambda: self.latest.serial != after_serial, timeout):
                 return self.latest

@@ -166,7 +166,7 @@ class StallingSolver(SlowSolver):
         self.steps += 1
 
 
-def test_a_late_period_is_made_up_and_every_state_is_seen():
+def test_a_late_period_is_made_up_and_nearly_every_state_is_seen():
     """One advance in five takes 1.4 periods (another process held the CPU): the next ones
     start at once until the schedule is met again, so there is still a state every period;
     before, each late advance shifted the schedule (here 1 in 13 states lost). A consumer

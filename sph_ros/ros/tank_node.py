@@ -511,9 +511,9 @@ class TankNode(Node):
             self.loop.submit(lambda s: s.clear_frame_motion())
 
     def _publish_states(self):
-        """Publish each new state once, as the solver thread leaves it (a timer polling at
-        twice the rate missed one of two states that came close together), and lapse the
-        commands; a thread of its own, so that no callback delays a state."""
+        """Publish each new state once, woken as the solver thread leaves it
+        (``RealtimeLoop.wait_for_state``), and lapse the commands; a thread of its own, so that
+        no callback delays a state."""
         while not self._closing.is_set():
             snap = self.loop.wait_for_state(self._published_serial, timeout=0.05)
             self._lapse_commands()

@@ -26,8 +26,8 @@ def cubic_constant(dim, h):
 
 @njit(inline="always", cache=True)
 def cubic(r, h, sigma):
-    """W(r), 1/m^dim. Written as σ (2 s³ − 8 a³), s = max(1 − q, 0), a = max(½ − q, 0), which
-    equals both branches above and has none, so that the pair loops vectorise."""
+    """W(r), 1/m^dim, written as σ (2 s³ − 8 a³), s = max(1 − q, 0), a = max(½ − q, 0): the two
+    pieces of the module docstring's W without a branch, so that the pair loops vectorise."""
     q = r / h
     s = max(1.0 - q, 0.0)
     a = max(0.5 - q, 0.0)

@@ -166,7 +166,7 @@ SCALAR_ARRAYS = ("_density", "_pressure", "_pressure_term", "_volume", "_no_pres
                  "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
                  "_predicted_density", "_compression", "_scratch1", "_backup_density", "_backup_kappa_density",
                  "_backup_kappa_divergence")
-# int32: particle ids (uint32 in the cloud), neighbour counts, cells, rows
+# int32: particle ids (uint32 in the cloud; their scratch also holds the sort's cells), neighbour counts, rows
 INDEX_ARRAYS = ("_ids", "_scratch_ids", "_neighbour_count", "_order")
 
 
