@@ -144,37 +144,20 @@ def build_lists(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, neigh
 
 
 def grid_neighbour_pairs(position, grid, h):
-    """Set of pairs (i, j), i < j, closer than h, found with the grid (for tests and tools).
-
-    Indices refer to ``position`` as given (the sort is undone)."""
+    """Set of pairs (i, j), i < j, closer than h, from the solver's own sort and neighbour
+    lists (for tests and tools). Indices refer to ``position`` as given (the sort is undone)."""
     n = len(position)
     position = np.ascontiguousarray(position, dtype=np.float64)
-    cell = np.empty(n, np.int64)
-    cell_start = np.empty(grid.n_cells + 1, np.int64)
-    order = np.empty(n, np.int64)
+    cell = np.empty(n, np.int32)
+    cell_start = np.empty(grid.n_cells + 1, np.int32)
+    order = np.empty(n, np.int32)
     sort_by_cell(position, n, grid, cell, cell_start, order)
-    sorted_pos = position[order]
-    pairs = _grid_pairs(sorted_pos, n, cell_start, *grid.args(), h)
-    return {(min(order[a], order[b]), max(order[a], order[b])) for a, b in pairs}
-
-
-@njit(cache=True, nogil=True)
-def _grid_pairs(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h):
-    h2 = h * h
-    out = []
-    for i in range(n):
-        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
-        for z in range(*axis_window(cz, nz, reach)):
-            for y in range(*axis_window(cy, ny, reach)):
-                lo, hi = row_range(cell_start, cx, y, z, nx, ny, reach)
-                for j in range(lo, hi):
-                    if j > i:
-                        dx = position[i, 0] - position[j, 0]
-                        dy = position[i, 1] - position[j, 1]
-                        dz = position[i, 2] - position[j, 2]
-                        if dx * dx + dy * dy + dz * dz < h2:
-                            out.append((i, j))
-    return out
+    stride = n + 1  # room for every particle and the scratch slot: no list can overflow
+    neighbour_list = np.zeros(n * stride, np.int32)
+    count = np.zeros(n, np.int32)
+    build_lists(position[order], n, cell_start, *grid.args(), h, neighbour_list, stride, count)
+    return {(min(order[a], order[b]), max(order[a], order[b]))
+            for a in range(n) for b in neighbour_list[a * stride:a * stride + count[a]] if b > a}
 
 
 def brute_force_pairs(position, h):
