@@ -1,4 +1,5 @@
 """Scene files: every shipped scene loads; bad keys and values are errors naming key and file."""
+import numpy as np
 import pytest
 
 from sph_ros.scene import SceneError, available_scenes, load_scene
@@ -12,6 +13,28 @@ def test_shipped_scenes_load():
     for name in names:
         scene = load_scene(name)
         assert scene.blocks and scene.dim in (2, 3)
+
+
+def test_every_thesis_scene_has_a_water_twin():
+    """model.md's model (Müller's kernels) and the water model (DFSPH, cubic spline, walls in
+    the sums, h = 2 rest spacings) are one scene apart: each thesis scene X has a twin
+    X_water of the same case, with tank and blocks within one rest spacing (each fills
+    its own lattice) and the same particle mass."""
+    names = available_scenes()
+    thesis = [name for name in names if load_scene(name).kernel == "mueller2003"]
+    assert len(thesis) >= 7
+    for name in thesis:
+        assert f"{name}_water" in names, f"{name} has no water twin"
+        a, b = load_scene(name), load_scene(f"{name}_water")
+        spacing = b.fluid.rest_spacing(b.dim)
+        assert (b.kernel, b.pressure_solver, b.walls) == ("cubic_spline", "dfsph", "volume"), name
+        assert b.dim == a.dim and b.fluid.particle_mass == a.fluid.particle_mass, name
+        assert b.fluid.support_radius == pytest.approx(2.0 * spacing, rel=1e-3), name
+        np.testing.assert_allclose(b.tank_size, a.tank_size, atol=spacing, err_msg=name)
+        assert len(b.blocks) == len(a.blocks), name
+        for block_a, block_b in zip(a.blocks, b.blocks):
+            np.testing.assert_allclose(block_b.min + block_b.max, block_a.min + block_a.max, atol=spacing,
+                                       err_msg=name)
 
 
 def test_defaults_are_model_table():

@@ -1,0 +1,11 @@
+# The block dropped onto a shallow layer as water (DFSPH): the twin of drop_3d.
+extends: defaults_water
+description: block dropped from a height onto a shallow layer, as water (DFSPH)
+dim: 3
+tank:
+  size: [0.6, 0.6, 1.0]     # m
+fluid_blocks:
+  - min: [0.0, 0.0, 0.0]    # shallow layer on the floor
+    max: [0.6, 0.6, 0.08]
+  - min: [0.18, 0.18, 0.6]  # block released 0.52 m above the layer
+    max: [0.42, 0.42, 0.84]
