@@ -71,6 +71,21 @@ def test_pressure_kick_is_pairwise_antisymmetric():
     assert np.abs(change.sum(0)).max() < 1e-10 * np.abs(change).sum()
 
 
+def test_xsph_smoothing_keeps_momentum_and_damps_the_spread():
+    """v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij moves velocities towards their neighbours' (their
+    spread shrinks) and keeps Σ m v, with surface tension on (its sums share the pass)."""
+    s = load_solver("dam_break_3d_water")
+    assert s.uses_surface_tension and s.scene.dfsph.xsph > 0.0
+    rng = np.random.default_rng(2)
+    s._velocity[:s.n] = rng.normal(0.0, 0.1, (s.n, 3))
+    before = s.velocities.copy()
+    dfsph.nonpressure_pass(s, np.zeros_like(s._accel), s.scene.dfsph.xsph)
+    change = s._scratch3[:s.n] - before
+    assert np.abs(change).max() > 1e-3
+    assert np.abs(change.sum(0)).max() < 1e-10 * np.abs(change).sum()
+    assert np.linalg.norm(before + change, axis=1).std() < np.linalg.norm(before, axis=1).std()
+
+
 def test_parallel_equals_serial():
     assert_thread_count_changes_nothing("dam_break_2d_water")
 
@@ -83,13 +98,11 @@ def water_at_rest():
 
 
 def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
-    """Measured after 3 s (2026-12-14, walls with the contact term): no particle compressed
-    (max ρ/ρ₀ − 1 = −0.01 %), mean |ρ/ρ₀ − 1| 0.13 % (the surface layer's short kernel
-    sums), mean profile error 0.0015 (0.0029 in a fresh clone's run: a freshly compiled
-    solver takes another of the chaotic paths a cached one takes), bottom pressure 1.4 %
-    above ρ₀ g d (4.8 % in that run). Not yet met (issue "Water that stays water"): mean
-    ≤ 0.1 %, bottom within 2 % at any instant, and the layer still sways at 3 s (0.04 J, up to
-    0.12 m/s)."""
+    """Measured after 3 s (2026-12-15, XSPH ε = 0.03): no particle compressed by more than
+    0.16 %, mean |ρ/ρ₀ − 1| 0.053 %, mean profile error 0.0015, bottom pressure 2.6 % above
+    ρ₀ g d (0.9 % without XSPH; the profile is chaotic: 0.0015–0.02 between runs that differ
+    in the last bits). Not yet met (issue "Water that stays water"): bottom within 2 % at
+    any instant."""
     s = water_at_rest
     e = s.densities / s.fluid.rest_density - 1.0
     assert e.max() < 0.01 and np.abs(e).mean() < 0.002
@@ -99,6 +112,19 @@ def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
                                                   s.fluid.particle_mass, g, s.spacing)
     assert mean < 0.02 and bottom == pytest.approx(s.fluid.rest_density * g * rest_depth(s), rel=0.07)
     assert np.isfinite(s.positions).all() and inside_tank(s) and s.retries == 0
+
+
+def test_water_at_rest_settles(water_at_rest):
+    """XSPH (``dfsph.xsph``) damps the particle-scale motion the physical viscosity cannot
+    reach at this resolution. Measured after 3 s (2026-12-15): kinetic energy 0.0010 J,
+    median speed 4.9 mm/s, fastest 33 mm/s; without it 0.042 J, 39.5 mm/s and 0.12 m/s.
+    What is left scales with the density solve's tolerance: each step leaves a compression
+    of about η ρ₀ for the next to undo at η h / Δt (≈ 7 mm/s at η = 0.05 %, Δt = 4 ms);
+    η = 0.01 % halves it. The issue's < 1 mm/s is not met."""
+    s = water_at_rest
+    speed = np.linalg.norm(s.velocities, axis=1)
+    assert s.kinetic_energy() < 0.005
+    assert np.median(speed) < 0.01 and speed.max() < 0.08
 
 
 def rest_depth(s):
@@ -173,7 +199,8 @@ def test_periods_land_without_a_sliver_of_a_step(period):
     ({"kernel": "spline"}, "kernel must be one of"),
     ({"pressure_solver": "pcisph", "kernel": "mueller2003"}, "walls: volume is tabulated"),
     ({"density": "continuity", "negative_pressure": False}, "continuity is WCSPH"),
-    ({"walls": "soft"}, "walls must be one of")])
+    ({"walls": "soft"}, "walls must be one of"),
+    ({"dfsph": {"xsph": 1.5}}, "0 ≤ xsph < 1")])
 def test_invalid_combinations_are_scene_errors(overrides, words):
     with pytest.raises(SceneError, match=words):
         load_scene("dam_break_2d_water", overrides)

@@ -20,3 +20,4 @@ dfsph:
   min_iterations: 2              # density solve (as SPlisHSPlasH)
   divergence_min_iterations: 1   # divergence solve (as SPlisHSPlasH)
   max_iterations: 100
+  xsph: 0.03                     # XSPH velocity smoothing ε (Monaghan 1989): damps particle-scale motion

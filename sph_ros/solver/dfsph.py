@@ -13,7 +13,8 @@ One step (the 2015 paper's algorithm 1):
   5. neighbours, ρ_i = Σ_j m W_ij and α_i = ρ_i / (|Σ_j m ∇W_ij|² + Σ_j |m ∇W_ij|²);
   6. divergence-free solve on v*: the same with κᵛ_i = max(Dρ_i/Dt, 0) α_i / Δt,
      Dρ_i/Dt = Σ_j m (v*_i − v*_j)·∇W_ij, until mean(max(Dρ/Dt, 0)) Δt/ρ₀ < ηᵛ;
-  7. v = v*, and the non-pressure accelerations at the new state for the next step.
+  7. v = v*, and the non-pressure accelerations at the new state for the next step;
+  8. XSPH: v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij (``dfsph.xsph``; Monaghan 1989).
 A wall enters every sum as rest-density fluid behind the plane (``walls``): ρ₀ F(d) in ρ,
 ρ₀ ∇F in Σ m ∇W (and so in α), v_i·ρ₀ ∇F in Dρ/Dt, −Δt (κ_i/ρ_i) ρ₀ ∇F in the velocity
 update (the wall takes no κ of its own), and its friction in the viscosity. Δt comes from
@@ -23,7 +24,8 @@ Where this differs from the papers: the density solve's predicted density is cla
 from below (no tension at the free surface, as in SPlisHSPlasH); viscosity is the
 Monaghan (1992) / Morris form 2(d + 2) ν Σ (m_j/ρ_j) (v_ij·x_ij)/(|x_ij|² + 0.01h²) ∇W_ij
 with ν = μ/ρ₀, and surface tension is Müller et al.'s colour field on the cubic spline,
-so μ (Pa·s) and σ (N/m) mean what they mean for the thesis model. The output pressure is
+so μ (Pa·s) and σ (N/m) mean what they mean for the thesis model; the XSPH smoothing (8.)
+is numerical damping of particle-scale motion, not part of DFSPH. The output pressure is
 p_i = ρ_i (Σκ + Σκᵛ), the pressure whose gradient the two solves applied.
 
 ``step`` works on a ``Solver``'s arrays (this module is part of the solver package).
@@ -178,18 +180,26 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
 def nonpressure_accelerations(position, velocity, density, n, neighbour_list, stride, neighbour_count, h, mass,
                               sigma, kinematic_viscosity, surface_tension, threshold, use_viscosity,
                               use_surface_tension, walls, tank, dim, table, inv_step, edges, corners, wall_gradient,
-                              forcing, accel):
-    """Viscosity (Monaghan/Morris), colour-field surface tension, gravity and forcing, m/s²."""
+                              forcing, accel, xsph, smoothed):
+    """Viscosity (Monaghan/Morris), colour-field surface tension, gravity and forcing, m/s²;
+    with ``xsph`` ε > 0 also the XSPH-smoothed velocities v_i + ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij,
+    ρ̄_ij = (ρ_i + ρ_j)/2, into ``smoothed`` (the same neighbours, read once)."""
     eps = 0.01 * h * h
     for i in prange(n):
         base = i * stride
         vx = vy = vz = cx = cy = cz = lap = 0.0
+        xx = xy = xz = 0.0  # the XSPH sum
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
             dx, dy, dz, r2 = _separation(position, i, j)
             r = math.sqrt(r2)
             volume = mass / density[j]
             g = volume * cubic_gradient_factor(r, h, sigma)
+            if xsph > 0.0:  # 2m/(ρ_i + ρ_j): pairwise antisymmetric, so Σ m v is kept
+                w = 2.0 * mass / (density[i] + density[j]) * cubic(r, h, sigma)
+                xx += w * (velocity[j, 0] - velocity[i, 0])
+                xy += w * (velocity[j, 1] - velocity[i, 1])
+                xz += w * (velocity[j, 2] - velocity[i, 2])
             if use_viscosity:
                 vij = ((velocity[i, 0] - velocity[j, 0]) * dx + (velocity[i, 1] - velocity[j, 1]) * dy
                        + (velocity[i, 2] - velocity[j, 2]) * dz)
@@ -224,6 +234,10 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
             ay += sy
             az += sz
         accel[i, 0], accel[i, 1], accel[i, 2] = ax, ay, az
+        if xsph > 0.0:
+            smoothed[i, 0] = velocity[i, 0] + xsph * xx
+            smoothed[i, 1] = velocity[i, 1] + xsph * xy
+            smoothed[i, 2] = velocity[i, 2] + xsph * xz
 
 
 WARM_START = 0.5  # share of the last step's Σκ a solve starts from (as SPlisHSPlasH's DFSPH)
@@ -285,18 +299,23 @@ def step(solver, dt):
     s._kappa_dt = dt  # the Δt both Σκ were solved for (the next step's warm start rescales them)
     np.multiply(s._density[:n], s._kappa_density[:n] + s._kappa_divergence[:n], out=s._pressure[:n])
     t4 = time.perf_counter()
-    s.force_pass(0.0, s._accel, None)                                         # a at the new state
+    smoothing = s.scene.dfsph.xsph
+    nonpressure_pass(s, s._accel, smoothing)                                  # a at the new state
+    if smoothing > 0.0:  # and v smoothed (XSPH), in the sort's scratch until now
+        np.copyto(s._velocity[:n], s._scratch3[:n])
+    s.pass_seconds["forces"] += time.perf_counter() - t4
     s.pass_seconds["pressure_solve"] += t1 - t0
     s.pass_seconds["divergence_solve"] += t4 - t3
     s.pass_seconds["integrate"] += t2 - t1
     return drift_speed
 
 
-def nonpressure_pass(s, out):
-    """The non-pressure accelerations of all particles into ``out`` (``Solver.force_pass``)."""
+def nonpressure_pass(s, out, xsph=0.0):
+    """The non-pressure accelerations of all particles into ``out`` (``Solver.force_pass``);
+    with ``xsph`` ε > 0 also their XSPH-smoothed velocities into ``s._scratch3``."""
     fl = s.fluid
     nonpressure_accelerations(s._position, s._velocity, s._density, s.n, s._neighbour_list, s._stride,
                               s._neighbour_count, fl.support_radius, fl.particle_mass, s.kernel_sigma,
                               fl.viscosity / fl.rest_density, fl.surface_tension, fl.surface_threshold,
                               s.uses_viscosity, s.uses_surface_tension, *s.wall_args(), s._wall_gradient,
-                              s.forcing_vector(), out)
+                              s.forcing_vector(), out, xsph, s._scratch3)

@@ -42,7 +42,12 @@ class DfsphSettings:
     solve after ``divergence_min_iterations`` (SPlisHSPlasH's DFSPH: 2 and 1). The density
     solve also goes on while any particle's predicted compression exceeds
     ``max_density_error``: a mean alone left single particles driven into a wall or a
-    corner compressed by several per cent."""
+    corner compressed by several per cent.
+
+    ``xsph`` ε smooths each step's final velocities towards their neighbours',
+    v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij, ρ̄_ij = (ρ_i + ρ_j)/2 (Monaghan 1989, "On the problem of penetration in
+    particle methods"; 0 = off): numerical damping of particle-scale motion, which the
+    physical viscosity cannot reach at this resolution."""
 
     density_error_target: float = 0.0005
     max_density_error: float = 0.01
@@ -50,6 +55,7 @@ class DfsphSettings:
     min_iterations: int = 2
     divergence_min_iterations: int = 1
     max_iterations: int = 100
+    xsph: float = 0.0
 
 
 PRESSURE_SOLVERS = ("wcsph", "pcisph", "dfsph")
