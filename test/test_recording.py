@@ -82,6 +82,25 @@ def run_cli(*args):
 
 
 # ------------------------------------------------------------------ no graph
+def test_no_rerun_segment_is_left_empty(tmp_path):
+    """With segments far shorter than a writer's start-up each call gets a segment of its
+    own, and each keeps its cloud. Before: the first, whose start-up the constructor waits
+    for, was cut before its first cloud and left empty; and a segment cut while its writer
+    was still starting lost all it had (the parent dropped the queue, whose semaphore the
+    spawned writer then could not open). On a busy machine the long-file test's 0.5 s
+    segments met the first."""
+    from sph_ros.recording.rrd_segments import RrdSegments
+    log = RrdSegments(str(tmp_path / "tank.rrd"), (1.2, 0.5, 0.7), 0.01, segment_s=1e-6)
+    positions = np.random.default_rng(1).random((20, 3))
+    stamps = [1_000_000_000 + i * 16_666_667 for i in range(4)]
+    for i, stamp in enumerate(stamps):
+        log.log_particles(i / 60, stamp, positions + i, positions[:, 0])
+    log.close()
+    assert len(log.segments) == len(stamps)
+    for segment, stamp in zip(log.segments, stamps):
+        assert list(rrd_points(segment)) == [stamp], segment
+
+
 def test_a_long_rerun_file_is_cut_into_segments_that_lose_nothing(tmp_path):
     """A long .rrd recording is cut into segments, each written by a process of its own (the
     SDK's memory for a file goes back to the system when its segment closes). Every logged

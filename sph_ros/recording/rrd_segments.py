@@ -88,8 +88,11 @@ class RrdSegments:
         start the next (``tank.rrd``, ``tank.001.rrd``, …)."""
         if self._current is not None:
             self._current[1].put(None)
-            self._closing.append(self._current[0])
-        self._closing = [p for p in self._closing if p.is_alive()]
+            # its queue too, until the process ends: a spawned process opens the queue's
+            # semaphore only once it has started, and with the parent's last reference gone
+            # it found none (FileNotFoundError) and its segment was lost
+            self._closing.append(self._current[:2])
+        self._closing = [(p, q) for p, q in self._closing if p.is_alive()]
         k, path = len(self.segments), Path(self.target)
         path = str(path if k == 0 else path.with_name(f"{path.stem}.{k:03d}{path.suffix}"))
         items = self._context.Queue(SEGMENT_QUEUE)
@@ -101,7 +104,7 @@ class RrdSegments:
         os.sched_setscheduler(process.pid, os.SCHED_IDLE, os.sched_param(0))
         self._current = (process, items, path)
         self.segments.append(path)
-        self._started = time.monotonic()
+        self._started, self._sent = time.monotonic(), 0
 
     def _send(self, *item):
         while True:  # a failure in any segment's process stops the recording
@@ -114,10 +117,12 @@ class RrdSegments:
         process, items, path = self._current
         if process.exitcode is not None:
             raise OSError(f"the process writing {path} ended (exit code {process.exitcode})")
-        # a new segment only when there is something to write, so none is left empty
-        if self.segment_s > 0 and time.monotonic() - self._started >= self.segment_s:
+        # a new segment only when there is something to write and this one has had something,
+        # so none is left empty (the first one's start-up may outlast segment_s on a busy machine)
+        if self.segment_s > 0 and self._sent and time.monotonic() - self._started >= self.segment_s:
             self._open_segment()
         self._current[1].put(item)
+        self._sent += 1
 
     def log_particles(self, sim_time, ros_time_ns, positions, field_values=None):
         self._send("log_particles", sim_time, ros_time_ns, np.asarray(positions, np.float32),
@@ -144,5 +149,5 @@ class RrdSegments:
         process, items, _ = self._current
         if process.exitcode is None:
             items.put(None)
-        for p in [process, *self._closing]:
+        for p in [process, *(p for p, _ in self._closing)]:
             p.join(timeout)
