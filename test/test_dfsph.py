@@ -116,8 +116,8 @@ def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
 
 def test_water_at_rest_settles(water_at_rest):
     """XSPH (``dfsph.xsph``) damps the particle-scale motion the physical viscosity cannot
-    reach at this resolution. Measured after 3 s (2026-12-15): kinetic energy 0.0010 J,
-    median speed 4.9 mm/s, fastest 33 mm/s; without it 0.042 J, 39.5 mm/s and 0.12 m/s.
+    reach at this resolution. Measured after 3 s (2026-12-15): kinetic energy 0.0006 J,
+    median speed 3.9 mm/s, fastest 34 mm/s; without it 0.042 J, 40 mm/s and 0.12 m/s.
     What is left scales with the density solve's tolerance: each step leaves a compression
     of about η ρ₀ for the next to undo at η h / Δt (≈ 7 mm/s at η = 0.05 %, Δt = 4 ms);
     η = 0.01 % halves it. The issue's < 1 mm/s is not met."""
@@ -157,6 +157,21 @@ def test_dam_break_as_water_stays_incompressible():
     # (WCSPH k = 3 in the thesis twin: ~100 %)
     assert worst < 0.03
     assert s.last_iterations <= s.scene.dfsph.max_iterations
+
+
+@pytest.mark.parametrize("overrides", [{}, {"fluid": {"viscosity": 0.0, "surface_tension": 0.0}}])
+def test_the_water_dam_break_gains_no_energy(overrides):
+    """The 3D water dam break (4536 particles, the water default-to-be) unforced, as the
+    scene has it and with μ = σ = 0: kinetic + potential energy never above its start (the
+    issue allows 1 %) at any 1/60 s period of the collapse. Measured 2026-12-15 over 10 s:
+    never above its start in either (+0.0000 %), no step redone."""
+    s = load_solver("dam_break_3d_water", overrides)
+    g, m = -s.fluid.gravity[2], s.fluid.particle_mass
+    start = metrics.mechanical_energy(s.positions, s.velocities, m, g)
+    while s.time < 2.0 - 1e-9:
+        s.advance(1 / 60)
+        assert metrics.mechanical_energy(s.positions, s.velocities, m, g) <= start * (1 + 1e-3)
+    assert s.retries == 0 and inside_tank(s)
 
 
 @pytest.mark.parametrize("name", ["drop_3d_water", "slosh_2d_water", "dam_break_mm_2d_water",
