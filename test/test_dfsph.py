@@ -159,33 +159,24 @@ def test_dam_break_as_water_stays_incompressible():
     assert s.last_iterations <= s.scene.dfsph.max_iterations
 
 
-@pytest.mark.parametrize("overrides", [{}, {"fluid": {"viscosity": 0.0, "surface_tension": 0.0}}])
-def test_the_water_dam_break_gains_no_energy(overrides):
-    """The 3D water dam break (4536 particles, the water default-to-be) unforced, as the
-    scene has it and with μ = σ = 0: kinetic + potential energy never above its start (the
-    issue allows 1 %) at any 1/60 s period of the collapse. Measured 2026-12-15 over 10 s:
-    never above its start in either (+0.0000 %), no step redone."""
-    s = load_solver("dam_break_3d_water", overrides)
-    g, m = -s.fluid.gravity[2], s.fluid.particle_mass
-    start = metrics.mechanical_energy(s.positions, s.velocities, m, g)
-    while s.time < 2.0 - 1e-9:
-        s.advance(1 / 60)
-        assert metrics.mechanical_energy(s.positions, s.velocities, m, g) <= start * (1 + 1e-3)
-    assert s.retries == 0 and inside_tank(s)
-
-
-@pytest.mark.parametrize("name", ["drop_3d_water", "slosh_2d_water", "dam_break_mm_2d_water",
-                                  "dam_break_mm_3d_water"])
-def test_each_water_twin_runs_as_water(name):
-    """1 s of each water twin in the node's 1/60 s periods: no step redone, nothing
-    non-finite or out of the tank, no energy gained without forcing, compression a few per
-    cent at most. Measured 2026-12-15: largest compression 2.4 % (drop), 1.3 % (sloshing),
-    1.8 % and 3.0 % (Martin & Moyce 2D, 3D); energy never above its start."""
-    s = load_solver(name)
+@pytest.mark.parametrize("name, overrides, duration", [
+    ("dam_break_3d_water", {}, 2.0),
+    ("dam_break_3d_water", {"fluid": {"viscosity": 0.0, "surface_tension": 0.0}}, 2.0),
+    ("drop_3d_water", {}, 1.0), ("slosh_2d_water", {}, 1.0), ("dam_break_mm_2d_water", {}, 1.0),
+    ("dam_break_mm_3d_water", {}, 1.0)])
+def test_water_scenes_run_as_water(name, overrides, duration):
+    """The water scenes unforced in the node's 1/60 s periods (the 3D dam break, the water
+    default-to-be, also with μ = σ = 0): no step redone, nothing non-finite or out of the
+    tank, kinetic + potential energy never above its start (the issue allows 1 %),
+    compression a few per cent at most. Measured 2026-12-15: the 3D dam break's energy
+    never above its start over 10 s in either setting, largest compression at period ends
+    over 2 s 2.8 % (3.8 % with μ = σ = 0); the twins' 2.4 % (drop), 1.3 % (sloshing), 1.8 %
+    and 3.0 % (Martin & Moyce 2D, 3D)."""
+    s = load_solver(name, overrides)
     g, m = -s.fluid.gravity[2], s.fluid.particle_mass
     start = metrics.mechanical_energy(s.positions, s.velocities, m, g)
     worst = 0.0
-    while s.time < 1.0 - 1e-9:
+    while s.time < duration - 1e-9:
         s.advance(1 / 60)
         worst = max(worst, float((s.densities / s.fluid.rest_density - 1.0).max()))
         assert np.isfinite(s.positions).all() and inside_tank(s)

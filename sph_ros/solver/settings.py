@@ -45,9 +45,9 @@ class DfsphSettings:
     corner compressed by several per cent.
 
     ``xsph`` ε smooths each step's final velocities towards their neighbours',
-    v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij, ρ̄_ij = (ρ_i + ρ_j)/2 (Monaghan 1989, "On the problem of penetration in
-    particle methods"; 0 = off): numerical damping of particle-scale motion, which the
-    physical viscosity cannot reach at this resolution."""
+    v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij, ρ̄_ij = (ρ_i + ρ_j)/2 (Monaghan 1989, "On the
+    problem of penetration in particle methods"; 0 = off): numerical damping of
+    particle-scale motion, which the physical viscosity cannot reach at this resolution."""
 
     density_error_target: float = 0.0005
     max_density_error: float = 0.01
