@@ -41,7 +41,7 @@ from numba import njit, prange
 from . import integration
 from .cubic_spline import cubic, cubic_gradient_factor, cubic_laplacian
 from .forces import FASTMATH, external_acceleration, surface_tension_acceleration
-from .walls import wall_density, wall_friction, wall_laplacian
+from .walls import near_a_wall, wall_density, wall_friction, wall_laplacian
 
 
 @njit(inline="always", cache=True)
@@ -69,34 +69,40 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
     (``pair_gradient``, float32, 1/m² · kg; SPlisHSPlasH precomputes V_j ∇W_ij the same way),
     the walls' F_i and ∇F_i (1/m), and the fluid's Σ m ∇W and Σ |m ∇W|² (α at another wall
     gradient)."""
+    # one 1-D row per component: LLVM vectorises the pair loop's stores into rows, not into
+    # a 2-D array
+    gradient_x, gradient_y, gradient_z = pair_gradient[0], pair_gradient[1], pair_gradient[2]
     for i in prange(n):
         base = i * stride
         count = neighbour_count[i]
         rho = gx = gy = gz = squares = 0.0
+        xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]  # read once: the stores below could alias it
         for c in range(count):
             j = neighbour_list[base + c]
-            dx, dy, dz, r2 = _separation(position, i, j)
-            r = math.sqrt(r2)
+            dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
             rho += mass * cubic(r, h, sigma)
             g = mass * cubic_gradient_factor(r, h, sigma)
-            pair_gradient[0, base + c], pair_gradient[1, base + c], pair_gradient[2, base + c] = g * dx, g * dy, g * dz
+            gradient_x[base + c], gradient_y[base + c], gradient_z[base + c] = g * dx, g * dy, g * dz
             gx += g * dx
             gy += g * dy
             gz += g * dz
             squares += g * g * r * r
         fluid_gradient[i, 0], fluid_gradient[i, 1], fluid_gradient[i, 2] = gx, gy, gz
         gradient_squares[i] = squares
+        density[i] = rho
+    # the walls in a loop of their own: inlined into the pair loop's body, their table
+    # lookups kept LLVM from vectorising it
+    for i in prange(n):
         f = wx = wy = wz = 0.0
         if walls:
             f, wx, wy, wz = wall_density(position[i], tank, dim, table, inv_step, h, edges, corners)
-            rho += rest_density * f
-            gx += rest_density * wx
-            gy += rest_density * wy
-            gz += rest_density * wz
         wall_gradient[i, 0], wall_gradient[i, 1], wall_gradient[i, 2] = wx, wy, wz
         wall_fraction[i] = f
+        rho = density[i] + rest_density * f
         density[i] = rho
-        alpha[i] = _factor(rho, gx, gy, gz, squares)
+        alpha[i] = _factor(rho, fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
+                           fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -104,15 +110,16 @@ def pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_co
                   rest_density, dt):
     """v_i −= Δt [Σ_j (κ_i/ρ_i + κ_j/ρ_j) m ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads
     ``kappa_ratio`` = κ/ρ, divided once per particle rather than once per pair; writes v_i)."""
+    gradient_x, gradient_y, gradient_z = pair_gradient[0], pair_gradient[1], pair_gradient[2]
     for i in prange(n):
         base = i * stride
         ki = kappa_ratio[i]
         ax = ay = az = 0.0
         for c in range(neighbour_count[i]):
             k = ki + kappa_ratio[neighbour_list[base + c]]
-            ax += k * pair_gradient[0, base + c]
-            ay += k * pair_gradient[1, base + c]
-            az += k * pair_gradient[2, base + c]
+            ax += k * gradient_x[base + c]
+            ay += k * gradient_y[base + c]
+            az += k * gradient_z[base + c]
         wall = ki * rest_density
         velocity[i, 0] -= dt * (ax + wall * wall_gradient[i, 0])
         velocity[i, 1] -= dt * (ay + wall * wall_gradient[i, 1])
@@ -144,14 +151,15 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
     at x does not see it (+95 % compression in the 2D dam break)."""
     total = 0.0
     largest = 0.0
+    gradient_x, gradient_y, gradient_z = pair_gradient[0], pair_gradient[1], pair_gradient[2]
     for i in prange(n):
         base = i * stride
         rate = 0.0
         for c in range(neighbour_count[i]):
             j = neighbour_list[base + c]
-            rate += ((velocity[i, 0] - velocity[j, 0]) * pair_gradient[0, base + c]
-                     + (velocity[i, 1] - velocity[j, 1]) * pair_gradient[1, base + c]
-                     + (velocity[i, 2] - velocity[j, 2]) * pair_gradient[2, base + c])
+            rate += ((velocity[i, 0] - velocity[j, 0]) * gradient_x[base + c]
+                     + (velocity[i, 1] - velocity[j, 1]) * gradient_y[base + c]
+                     + (velocity[i, 2] - velocity[j, 2]) * gradient_z[base + c])
         a = alpha[i]
         if predict:
             for axis in range(3):
@@ -213,8 +221,9 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
                 cz += g * dz
                 lap += volume * cubic_laplacian(r, h, sigma, dim)
         ax, ay, az = external_acceleration(i, position, velocity, forcing)
+        at_wall = walls and near_a_wall(position[i], tank, dim, h)
         if use_viscosity:
-            if walls:  # the wall at rest: v_ib = v_i
+            if at_wall:  # the wall at rest: v_ib = v_i
                 fx, fy, fz = wall_friction(position[i], velocity[i], tank, dim, table, inv_step)
                 vx += fx
                 vy += fy
@@ -224,7 +233,7 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
             ay += k * vy
             az += k * vz
         if use_surface_tension:
-            if walls:  # the walls are water for the colour field: no surface along them
+            if at_wall:  # the walls are water for the colour field: no surface along them
                 cx += wall_gradient[i, 0]
                 cy += wall_gradient[i, 1]
                 cz += wall_gradient[i, 2]

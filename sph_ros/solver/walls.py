@@ -237,11 +237,21 @@ def _both(x, axis, tank, table, row, inv_step):
 
 
 @njit(inline="always", cache=True)
+def near_a_wall(x, tank, dim, h):
+    """Whether point x is closer than h to a plane of the box (2D: the x and z planes)."""
+    near = min(x[0], tank[0] - x[0], x[2], tank[2] - x[2]) < h
+    return near or (dim == 3 and min(x[1], tank[1] - x[1]) < h)
+
+
+@njit(inline="always", cache=True)
 def wall_density(x, tank, dim, table, inv_step, h, edges, corners):
     """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) at point x over the box's walls (2D: the four lines of
     the x–z plane): the density fraction (1) the walls add and its gradient (1/m). At the
     plane at 0 the inward normal is +axis, so ∂F/∂x = −A there; at the plane at L, +A;
-    edges and corners by inclusion–exclusion (``overlap_correction``)."""
+    edges and corners by inclusion–exclusion (``overlap_correction``). Zero at once for a
+    point h or more from every plane (most of the fluid: the tables need not be read)."""
+    if not near_a_wall(x, tank, dim, h):
+        return 0.0, 0.0, 0.0, 0.0
     f, gx, gy, gz = _plane_density(x, tank, dim, table, inv_step)
     cf, cx, cy, cz = overlap_correction(x, tank, dim, h, edges, corners)
     return f + cf, gx + cx, gy + cy, gz + cz
