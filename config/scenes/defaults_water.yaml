@@ -11,8 +11,8 @@ fluid:
   support_radius: 0.0543    # h, m: 2 × 0.02716 (≈ 33 neighbours in 3D)
   viscosity: 0.01           # μ, Pa·s: 10 × water's, the damping this resolution needs to settle
 time_step:
-  dt: 0.005                 # s: the largest step; DFSPH's Δt is λ d/|v|max below it
-  cfl_factor: 0.4
+  dt: 0.008334              # s: the largest step, just over 1/120 s so that a 60 Hz period takes two
+  cfl_factor: 0.3           # λ: DFSPH's Δt is λ d/|v|max below dt (0.4 let the dam break reach 7 % compression)
 dfsph:
   density_error_target: 0.0005   # mean predicted compression, 0.05 %
   divergence_error_target: 0.001 # mean Dρ/Dt Δt/ρ₀, 0.1 % (Bender & Koschier 2017)
