@@ -7,6 +7,7 @@ from sph_ros.scene import load_scene, load_solver
 from sph_ros.solver import ParticleCapacityError, SimulationDiverged, Solver
 from sph_ros.solver import solver as solver_module
 from sph_ros.solver.kernels import kernel_constants, poly6
+from sph_ros.solver.lattice import lattice_points
 
 from conftest import assert_thread_count_changes_nothing, inside_tank, state_by_id
 
@@ -472,6 +473,24 @@ def test_forcing_change_shortens_the_next_step():
     calm = s.stable_time_step()
     s.set_body_acceleration((900.0, 0.0, 0.0))
     assert s.stable_time_step() <= 0.25 * np.sqrt(s.fluid.support_radius / 900.0) < calm
+
+
+def test_a_droplet_touching_the_surface_joins_it():
+    """A ball reaching into the water adds only its points a spacing or more from every particle
+    (before: refused whole if it came within a spacing); one centred in the water is refused."""
+    s = load_solver("hydrostatic_3d_water")
+    water = s.positions.copy()
+    top = water[:, 2].max()
+    added = s.add_droplet((0.3, 0.15, top + 0.03), 0.07)  # its lower 4 cm reach into the water
+    new = s.positions[s.particle_ids >= len(water)]
+    assert added == len(new) > 0
+    gap = np.sqrt(((new[:, None, :] - water[None, :, :]) ** 2).sum(2)).min()
+    assert gap >= s.spacing * (1 - 1e-6)
+    box = lattice_points(np.full(3, -0.07), np.full(3, 0.07), s.spacing, 3)
+    whole = ((box ** 2).sum(1) <= 0.07 ** 2).sum()  # the ball's points in empty space
+    assert added < 0.8 * whole  # the part inside the water was left out
+    s.advance(0.5)
+    assert np.isfinite(s.positions).all() and s.max_compression() < 0.05
 
 
 @pytest.mark.parametrize("scene, centre, radius, words", [

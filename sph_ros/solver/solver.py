@@ -506,11 +506,14 @@ class Solver:
 
     def add_droplet(self, centre, radius, velocity=(0.0, 0.0, 0.0)):
         """Add a ball (2D: disc) of fluid of ``radius`` m at ``centre`` (tank frame, m) moving
-        at ``velocity`` m/s, on the lattice of the initial blocks. Refused with a ValueError
-        saying why (ParticleCapacityError past ``max_particles``), changing nothing, if the
-        radius is below the particle spacing, the ball does not fit inside the tank, it
-        overlaps the water (closer than one spacing to a particle), the tank would then hold
-        more than ``rest_capacity``, or a 2D scene gets y ≠ 0. Returns the particles added."""
+        at ``velocity`` m/s, on the lattice of the initial blocks; where the ball reaches into
+        the water only its points at least one spacing from every particle are added (a drop
+        poured onto the surface joins it), so no new particle sits closer than the rest
+        spacing. Refused with a ValueError saying why (ParticleCapacityError past
+        ``max_particles``), changing nothing, if the radius is below the particle spacing, the
+        ball does not fit inside the tank, its centre is in the water (closer than one spacing
+        to a particle), the tank would then hold more than ``rest_capacity``, or a 2D scene
+        gets y ≠ 0. Returns the particles added."""
         centre = np.array(centre, float)
         velocity = np.array(velocity, float)
         radius = float(radius)
@@ -530,13 +533,23 @@ class Solver:
                              f"the tank {self._tank_text()}")
         box = lattice_points(centre - radius, centre + radius, self.spacing, self.dim)
         points = box[((box - centre) ** 2).sum(1) <= radius * radius]
-        if self.n + len(points) > self.rest_capacity():
+        if self.n + len(points) > self.rest_capacity():  # the whole ball, before any of it is left out
             raise ValueError(f"the tank holds at most {self.rest_capacity()} particles at rest density; "
                              f"it has {self.n}, the droplet would add {len(points)}")
         nearest = float(np.sqrt(((self.positions - centre) ** 2).sum(1).min())) if self.n else math.inf
-        if nearest < radius + self.spacing:
+        if nearest < self.spacing:
             raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m overlaps the water "
                              f"(a particle {nearest:.3g} m from its centre); drop it into empty space")
+        # the water within a spacing of the ball (a box test first: the distances are then few)
+        reach = radius + self.spacing
+        close = self.positions[(np.abs(self.positions - centre) <= reach).all(1)]
+        if len(close):  # in blocks of points, so that a large ball by a full tank stays small in memory
+            gap = np.concatenate([((block[:, None, :] - close[None, :, :]) ** 2).sum(2).min(1)
+                                  for block in np.array_split(points, max(1, len(points) // 64))])
+            points = points[gap >= (self.spacing * (1.0 - STEP_ROUNDING)) ** 2]
+            if not len(points):
+                raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m lies within a "
+                                 f"spacing of the water everywhere; drop it into empty space")
         self._ensure_capacity(self.n + len(points))
         self._append(points, velocity)
         self.epoch += 1
