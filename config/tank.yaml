@@ -2,7 +2,7 @@
 # Fluid parameters (viscosity, surface_tension, stiffness, ...) default to the scene's values.
 /tank:
   ros__parameters:
-    scene: dam_break_3d        # name in config/scenes or a path to a scene YAML (read-only)
+    scene: dam_break_3d        # name in config/scenes or a path to a scene YAML (read-only); as water: dam_break_3d_water
     rate_hz: 60.0              # Hz: one period of simulated time per tick
     frame_id: tank             # tank frame: metres, z up (REP-103)
     parent_frame: world        # static transform parent_frame -> tank on /tf_static (needs tf2_ros); "" = none

@@ -55,6 +55,11 @@ SCHEMA = {
 BLOCK_SCHEMA = {"min": list, "max": list}
 
 
+# the tank's default: the thesis model (model.md) until its water twin, ``dam_break_3d_water``,
+# keeps real time through the collapse (README, "Water": 0.53 of it over the first 2 s)
+DEFAULT_SCENE = "dam_break_3d"
+
+
 def scene_directory() -> Path:
     """``config/scenes`` of the installed package (ament index), else of the source tree."""
     try:
@@ -140,7 +145,7 @@ def _to_3d(v, dim):
     return v if dim == 3 else (v[0], 0.0, v[1])
 
 
-def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
+def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
     """Load a scene by name (``config/scenes/NAME.yaml``) or path, with optional
     ``overrides``: a nested mapping of the same keys as the file (e.g.
     ``{"fluid": {"viscosity": 0.5}}``), checked the same way."""
@@ -239,6 +244,6 @@ def load_scene(name_or_path="dam_break_3d", overrides=None) -> Scene:
                                divergence_error_target=float(df.divergence_error_target), xsph=float(df.xsph)))
 
 
-def load_solver(name_or_path="dam_break_3d", overrides=None, **solver_options) -> Solver:
+def load_solver(name_or_path=DEFAULT_SCENE, overrides=None, **solver_options) -> Solver:
     """A ``Solver`` on the scene ``load_scene(name_or_path, overrides)`` gives."""
     return Solver(load_scene(name_or_path, overrides), **solver_options)

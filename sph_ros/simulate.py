@@ -8,12 +8,12 @@ import argparse
 import sys
 import time
 
-from .scene import available_scenes, load_solver
+from .scene import DEFAULT_SCENE, available_scenes, load_solver
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scene", default="dam_break_3d", help=f"name ({', '.join(available_scenes())}) or YAML path")
+    p.add_argument("--scene", default=DEFAULT_SCENE, help=f"name ({', '.join(available_scenes())}) or YAML path")
     p.add_argument("--seconds", type=float, default=3.0, help="simulated seconds")
     p.add_argument("--report-every", type=float, default=0.5, help="simulated seconds between lines")
     args = p.parse_args(argv)

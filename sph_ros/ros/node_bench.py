@@ -40,7 +40,7 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker
 
 from ..bench import scene_with_particles
-from ..scene import resolve_scene_path
+from ..scene import DEFAULT_SCENE, resolve_scene_path
 
 
 def scaled_scene_file(scene_name, particles, directory):
@@ -203,7 +203,7 @@ def soak(exe, scene_path, seconds, node, extra_args=(), files=(), interval=10.0)
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scene", default="dam_break_3d")
+    p.add_argument("--scene", default=DEFAULT_SCENE, help="default: the node's")
     p.add_argument("--particles", type=int, nargs="+", default=[5000, 20000, 50000])
     p.add_argument("--seconds", type=float, default=10.0, help="measuring window per size")
     p.add_argument("--recorders", nargs="+", default=["none"], choices=sorted(RECORDERS),

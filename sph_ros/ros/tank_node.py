@@ -53,7 +53,7 @@ from visualization_msgs.msg import Marker
 
 from ..realtime import RealtimeLoop
 from ..recording.bag import Qos
-from ..scene import PRESSURE_SOLVERS, load_scene
+from ..scene import DEFAULT_SCENE, PRESSURE_SOLVERS, load_scene
 from ..surface import SurfaceWorker
 from ..solver import FLUID_PARAMETERS, Solver
 from ..solver.solver import check_fluid_change, check_frame_motion, check_pressure_solver
@@ -267,7 +267,7 @@ class TankNode(Node):
         """Declare every parameter (descriptors with ranges and units); returns the scene."""
         d = self.declare_parameter
         text = ParameterType.PARAMETER_STRING
-        scene_name = d("scene", "dam_break_3d", ParameterDescriptor(
+        scene_name = d("scene", DEFAULT_SCENE, ParameterDescriptor(
             type=text, read_only=True, description="scene name (config/scenes) or path to a scene YAML")).value
         max_particles = d("max_particles", 0, ParameterDescriptor(
             type=ParameterType.PARAMETER_INTEGER, read_only=True,
