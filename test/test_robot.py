@@ -232,10 +232,13 @@ def test_the_surface_keeps_coming_when_the_solver_is_behind(ros):
     proc = start("tank", "-p", "scene:=dam_break_3d_water", "-p", "surface_rate_hz:=10.0", "-r", "__ns:=/behind")
     probe = RobotProbe("behind_probe", "/behind/tank")
     try:
-        assert probe.until(lambda: len(probe.surfaces) >= 1, 180), output(proc)
+        # two meshes first: with a cold Numba cache the solver thread still compiles (holding
+        # Python's lock) after the first, and a fresh clone's CI saw 2 meshes in the next 5 s
+        assert probe.until(lambda: len(probe.surfaces) >= 2, 180), output(proc)
         probe.surfaces.clear()
-        probe.until(lambda: False, 5.0)
-        assert len(probe.surfaces) >= 4, f"{len(probe.surfaces)} meshes in 5 s"  # measured 1.8 a second
+        probe.until(lambda: False, 10.0)
+        # measured 1.8 a second; the starved worker this guards against made 0.2
+        assert len(probe.surfaces) >= 5, f"{len(probe.surfaces)} meshes in 10 s"
     finally:
         probe.node.destroy_node()
         assert stop(proc) == 0, output(proc)
