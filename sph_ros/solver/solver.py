@@ -37,6 +37,7 @@ LIST_HEADROOM = 1.5
 # is 4 B a particle), less a search repeated more often while a collapse compresses
 LIST_GROWTH = 1.15
 STEP_ROUNDING = 1e-6  # relative: how far a step may exceed its Δt to land on a period exactly
+SPACING_ROUNDING = 1e-6  # relative: a droplet's point one spacing from a particle of the same lattice is clear
 STEP_WALL_WINDOW = 8  # steps whose median wall time ``advance`` takes as a step's typical cost
 FORCING_LIMIT = 1.0e3     # m/s² (body, vortex, specific force) and rad/s² (swirl): as for gravity
 ANGULAR_VELOCITY_LIMIT = 100.0  # rad/s, of the tank frame
@@ -536,17 +537,17 @@ class Solver:
         if self.n + len(points) > self.rest_capacity():  # the whole ball, before any of it is left out
             raise ValueError(f"the tank holds at most {self.rest_capacity()} particles at rest density; "
                              f"it has {self.n}, the droplet would add {len(points)}")
-        nearest = float(np.sqrt(((self.positions - centre) ** 2).sum(1).min())) if self.n else math.inf
+        # the water within a spacing of the ball (a box test first: the distances are then few);
+        # it holds any particle within a spacing of the centre too
+        close = self.positions[(np.abs(self.positions - centre) <= radius + self.spacing).all(1)]
+        nearest = float(np.sqrt(((close - centre) ** 2).sum(1).min())) if len(close) else math.inf
         if nearest < self.spacing:
             raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m overlaps the water "
                              f"(a particle {nearest:.3g} m from its centre); drop it into empty space")
-        # the water within a spacing of the ball (a box test first: the distances are then few)
-        reach = radius + self.spacing
-        close = self.positions[(np.abs(self.positions - centre) <= reach).all(1)]
         if len(close):  # in blocks of points, so that a large ball by a full tank stays small in memory
             gap = np.concatenate([((block[:, None, :] - close[None, :, :]) ** 2).sum(2).min(1)
                                   for block in np.array_split(points, max(1, len(points) // 64))])
-            points = points[gap >= (self.spacing * (1.0 - STEP_ROUNDING)) ** 2]
+            points = points[gap >= (self.spacing * (1.0 - SPACING_ROUNDING)) ** 2]
             if not len(points):
                 raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m lies within a "
                                  f"spacing of the water everywhere; drop it into empty space")
