@@ -3,9 +3,11 @@
 The thread advances the simulation one period at a time and then waits for
 the next period boundary. A period that ends late by less than ``MAX_LAG``
 periods (the machine busy for a moment) is made up: the next starts at once, on
-the same schedule. A solver that cannot keep up (further behind than that)
-starts the next period at once and does not catch up, so lag never piles up and
-the real-time factor simply drops below 1. After each advance it leaves an
+the same schedule. A solver that cannot simulate a whole period in one stops at
+the period's end (``OVERRUN``), so the states still come once a period and the
+real-time factor simply drops below 1; one whose single step outlasts a period
+(further behind than ``MAX_LAG``) starts the next period at once and does not
+catch up, so lag never piles up. After each advance it leaves an
 immutable ``Snapshot`` that any other thread may read, or wait for
 (``wait_for_state``), without touching the solver.
 
@@ -102,11 +104,14 @@ class Request:
         return self._result
 
 
-# An advance may run this many periods of wall time before its next step is left out. At
-# 1.0 the water tank's last step of a 1/60 s period never fitted and the loop then idled to
-# the period's end: 10 ms simulated per 16.7 ms at rest (real-time factor 0.58 without ROS);
-# with the overrun and no idling after a cut, 0.75 (node_bench: 0.47–0.49 → 0.62–0.64).
-OVERRUN = 1.25
+# An advance that cannot finish its period stops at the period's scheduled end, so that the
+# states keep coming once a period while the simulation falls behind; one whose remaining
+# steps end within this many periods past that end finishes instead. The water tank at rest
+# takes two steps of about 7 ms a 1/60 s period and its second often ends a little late:
+# cutting it left 10 ms simulated per 16.7 ms (real-time factor 0.58 without ROS). Before, every
+# advance could run 1.25 periods: behind real time (the water dam break's collapse) that gave a
+# state every 1.15–1.2 periods (51–53 states/s at 60 Hz).
+OVERRUN = 0.25
 # A period that ended late by less than this many periods is made up from the next ones. With
 # none made up, the surface mesh's worker (10 Hz, on the same two cores) cost 0.6 of the 60
 # states a second: each late period shifted the schedule by its lateness (node_bench, 4536
@@ -214,8 +219,9 @@ class RealtimeLoop:
                 continue
             t0 = time.perf_counter()
             sim0, steps0 = self.solver.time, self.solver.steps
+            period_end = next_tick + self.period
             try:
-                self.solver.advance(self.period, deadline=t0 + OVERRUN * self.period)
+                self.solver.advance(self.period, deadline=period_end, finish_by=period_end + OVERRUN * self.period)
             except SimulationDiverged as exc:
                 self.set_paused(True)
                 if self.on_diverged:

@@ -8,6 +8,7 @@ import pytest
 
 from sph_ros.realtime import RealtimeLoop
 from sph_ros.scene import load_solver
+from sph_ros.solver.solver import takes_another_step
 
 
 class SlowSolver:
@@ -37,7 +38,7 @@ class SlowSolver:
     def max_compression(self):
         return 0.0
 
-    def advance(self, duration, deadline=None):
+    def advance(self, duration, deadline=None, finish_by=None):
         self.calls.append(threading.current_thread().name)
         time.sleep(self.cost)
         self.time += duration
@@ -45,18 +46,23 @@ class SlowSolver:
 
 
 class SteppingSolver(SlowSolver):
-    """Advances in three steps of ``cost`` s each, stopping at the deadline as ``Solver.advance``
-    does (after a step, when the next would end past it)."""
+    """Advances in ``substeps`` steps of ``cost`` s each, stopping early by
+    ``Solver.advance``'s rule."""
 
-    def advance(self, duration, deadline=None):
+    def __init__(self, cost, substeps=3):
+        super().__init__(cost)
+        self.substeps = substeps
+
+    def advance(self, duration, deadline=None, finish_by=None):
         self.calls.append(threading.current_thread().name)
-        for _ in range(3):
+        for taken in range(1, self.substeps + 1):
             t0 = time.perf_counter()
             time.sleep(self.cost)
-            self.time += duration / 3
+            self.time += duration / self.substeps
             self.steps += 1
             now = time.perf_counter()
-            if deadline is not None and now + (now - t0) > deadline:
+            if deadline is not None and taken < self.substeps and not takes_another_step(
+                    now, now - t0, self.substeps - taken, deadline, finish_by):
                 break
 
 
@@ -139,17 +145,34 @@ def test_a_state_change_is_in_the_snapshot_when_its_caller_hears_back(paused):
         assert loop.latest.sim_time == 42.0
 
 
-def test_a_period_whose_last_step_runs_a_little_over_is_not_cut_and_never_idles():
-    """Three steps of 0.35 period each: the third ends at 1.05 periods. Before, the advance
-    stopped after two (the third would pass the period's end) and the loop then idled to it:
-    2/3 of real time. Now a step may end up to OVERRUN periods in, and after a cut advance
-    the next starts at once."""
+def test_a_period_whose_last_step_runs_a_little_over_is_finished():
+    """Three steps of 0.35 period each: the third ends at 1.05 periods. Before OVERRUN, the
+    advance stopped after two (the third would pass the period's end) and the loop then idled
+    to it: 2/3 of real time. Now the steps that finish a period may end up to OVERRUN periods
+    past its end: most periods are whole, the lag they leave is made up by cutting about one
+    in four, and a state still comes every period."""
     period = 0.02
     solver = SteppingSolver(cost=0.35 * period)
     with running(solver, period) as loop:
-        st = window(loop, solver, 15, 90)
-    assert st["steps"] / st["advances"] > 2.9       # the whole period, not two thirds of it
-    assert 0.8 < st["sim"] / st["wall"] <= 1.0      # measured 0.93 (2 steps an advance before)
+        st = window(loop, solver, 15, 150)
+    assert st["steps"] / st["advances"] > 2.6                 # measured 2.76; 2 when cut at the period's end
+    assert 0.85 < st["sim"] / st["wall"] <= 1.0, st           # measured 0.92 (1/1.05 at most)
+    assert st["advances"] / st["wall"] > 0.95 / period, st    # on schedule
+
+
+def test_a_solver_behind_real_time_still_leaves_a_state_every_period():
+    """Each period needs six steps of 0.3 period: the advance stops at the period's end
+    (three steps, the fourth would end 0.2 period past it) and the next period starts on
+    schedule, so the states keep the rate and the simulation runs at half real time. Before,
+    an advance could run 1.25 periods whatever was left, and the water dam break's collapse
+    gave 51–53 states/s at 60 Hz."""
+    period = 0.02
+    solver = SteppingSolver(cost=0.3 * period, substeps=6)
+    with running(solver, period) as loop:
+        st = window(loop, solver, 12, 72)
+    assert st["advances"] / st["wall"] > 0.95 / period, st  # 4 steps an advance gave 0.83
+    assert 0.4 < st["sim"] / st["wall"] < 0.6, st            # 3 of the 6 steps each period
+    assert st["cut"] >= 0.9 * st["advances"] and st["behind"] == 0, st
 
 
 class StallingSolver(SlowSolver):
@@ -159,7 +182,7 @@ class StallingSolver(SlowSolver):
         super().__init__(cost)
         self.stall, self.every = stall, every
 
-    def advance(self, duration, deadline=None):
+    def advance(self, duration, deadline=None, finish_by=None):
         self.calls.append(threading.current_thread().name)
         time.sleep(self.stall if (self.steps + 1) % self.every == 0 else self.cost)
         self.time += duration

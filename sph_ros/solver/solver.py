@@ -91,6 +91,13 @@ def check_frame_motion(dim, specific_force, angular_velocity, imu_position):
     return f, omega, where
 
 
+def takes_another_step(now, expected, steps_left, deadline, finish_by=None):
+    """``Solver.advance``'s rule at ``now`` (s, perf_counter), the next step expected to take
+    ``expected`` s and ``steps_left`` steps to go: take it while it ends, on average, by the
+    deadline (at most half a step past it), or while all of them end by ``finish_by``."""
+    return now + 0.5 * expected <= deadline or (finish_by is not None and now + steps_left * expected <= finish_by)
+
+
 class SimulationDiverged(RuntimeError):
     """The state turned non-finite, or finite but no longer a fluid (a particle crossing
     more than a support radius in a step, a density far above ρ₀), even with a much
@@ -819,19 +826,23 @@ class Solver:
             return f"a density reached {ratio:.3g} ρ₀"
         return None
 
-    def advance(self, duration, deadline=None):
+    def advance(self, duration, deadline=None, finish_by=None):
         """Advance by ``duration`` simulated seconds in as many steps as Δt needs, the last two
         sharing the time left evenly, so that it lands exactly without a sliver of a step
         (DFSPH corrects a compression δ within one step, at a speed ~ δ h / Δt: a 10⁻⁵ s
         landing step threw particles at 20–57 m/s); returns the number of steps.
 
-        ``deadline`` (a ``time.perf_counter()`` value) stops early, after at least one
-        step, once the next step would likely end after it, leaving the rest of ``duration``
-        unsimulated: a real-time caller then falls behind in simulated time instead of piling
-        up lag, and gets a state each period. The next step is taken to last as long as the
-        last one or the median of the last ``STEP_WALL_WINDOW``, whichever is less: one step
-        stalled by another process (10–20 ms against 1 ms) then does not cut a period the
-        solver has time to finish, and a first step that compiled is soon forgotten."""
+        ``deadline`` (a ``time.perf_counter()`` value) stops early, after at least one step,
+        leaving the rest of ``duration`` unsimulated: a real-time caller then falls behind in
+        simulated time instead of piling up lag, and gets a state each period. The next step
+        is taken while it would end, on average, by the deadline (no more than half its
+        expected length past it, so that cut advances end at the deadline on average, not a
+        step short of it), or while all the steps left would end by ``finish_by`` (a later
+        time: a duration that nearly fits is finished rather than cut). A step is expected to
+        last as long as the last one or the median of the last ``STEP_WALL_WINDOW``,
+        whichever is less: one step stalled by another process (10–20 ms against 1 ms) then
+        does not cut a period the solver has time to finish, and a first step that compiled
+        is soon forgotten."""
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be finite and ≥ 0, got {duration}")
         end = self.time + duration
@@ -845,7 +856,9 @@ class Solver:
             now = time.perf_counter()
             last = now - t0
             self._step_walls.append(last)
-            if deadline is not None and now + min(last, statistics.median(self._step_walls)) > deadline:
+            if deadline is not None and self.time < end - 1e-12 and not takes_another_step(
+                    now, min(last, statistics.median(self._step_walls)),
+                    math.ceil((end - self.time) / self.last_dt - STEP_ROUNDING), deadline, finish_by):
                 break
         if substeps and self.time >= end - 1e-12:
             self.time = end  # remove the rounding of the summed steps
