@@ -9,6 +9,12 @@ the 2R+1 cells of a row form one contiguous index range. A particle's
 candidates are therefore (2R+1)² ranges in 3D and 2R+1 in 2D. R = 2 tests
 (5h/2)³ ≈ 15.6 h³ of space per particle against 27 h³ for R = 1, for a
 sphere of 4.2 h³: fewer wasted distance tests for a few more ranges.
+
+The neighbour lists are built by tiles of R × R × R cells (h wide): the candidates of all
+the particles of a tile, the (3R)³ cells around it, are copied once into contiguous
+buffers, and each particle of the tile tests all of them in a loop LLVM vectorises, then
+keeps its hits (a branch-free append). Searching each particle's own (2R+1)³ cells instead,
+in (2R+1)² short ranges, cost 1.3× as much (3D water dam break, 4536 particles).
 """
 from __future__ import annotations
 
@@ -40,6 +46,16 @@ class Grid:
     @property
     def n_cells(self):
         return self.shape[0] * self.shape[1] * self.shape[2]
+
+    @property
+    def tile_shape(self):
+        """Tiles of ``reach`` cells per axis (``build_lists``) covering the grid."""
+        return tuple(-(-c // self.reach) for c in self.shape)
+
+    @property
+    def n_tiles(self):
+        tx, ty, tz = self.tile_shape
+        return tx * ty * tz
 
     def args(self):
         """Scalars in the order the Numba functions take them."""
@@ -134,13 +150,91 @@ def gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2
     return count
 
 
+@njit(cache=True, nogil=True)
+def _occupied_tiles(position, n, nx, ny, nz, ix, iy, iz, reach, tiles):
+    """The tiles holding a particle, in index order, into the front of ``tiles`` (one slot
+    per tile of the grid, used first as their marks); returns their number."""
+    ntx, nty = -(-nx // reach), -(-ny // reach)
+    tiles[:] = 0
+    for i in range(n):
+        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
+        tiles[cx // reach + ntx * (cy // reach + nty * (cz // reach))] = 1
+    count = 0
+    for t in range(len(tiles)):
+        if tiles[t]:
+            tiles[count] = t  # count ≤ t: a mark not yet read is never overwritten
+            count += 1
+    return count
+
+
+@njit(inline="always", cache=True)
+def _tile_window(t, nx, ny, nz, reach):
+    """Tile t's first cell (cx, cy, cz) and the cells its particles search: x from x0 to x1
+    (inclusive), y and z as range() bounds."""
+    ntx, nty = -(-nx // reach), -(-ny // reach)
+    cx, cy, cz = (t % ntx) * reach, ((t // ntx) % nty) * reach, (t // (ntx * nty)) * reach
+    return (cx, cy, cz, max(cx - reach, 0), min(cx + 2 * reach - 1, nx - 1),
+            max(cy - reach, 0), min(cy + 2 * reach, ny), max(cz - reach, 0), min(cz + 2 * reach, nz))
+
+
+@njit(inline="always", cache=True)
+def _window_size(cell_start, nx, ny, x0, x1, ylo, yhi, zlo, zhi):
+    """Particles in the window's cells (see ``_tile_window``)."""
+    m = 0
+    for z in range(zlo, zhi):
+        for y in range(ylo, yhi):
+            base = nx * (y + ny * z)
+            m += cell_start[base + x1 + 1] - cell_start[base + x0]
+    return m
+
+
+TILE_CHUNKS = 64  # tiles are handed to the threads in this many runs of consecutive tiles
+
+
 @njit(parallel=True, cache=True, nogil=True)
-def build_lists(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, neighbour_list, stride, neighbour_count):
-    """Every particle's neighbour list (``gather_neighbours``), for passes that sum over it."""
+def build_lists(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, neighbour_list, stride, neighbour_count,
+                tiles):
+    """Every particle's neighbour list: the particles closer than h (itself included), in
+    cell order, into ``neighbour_list[i*stride:]`` and their number into ``neighbour_count``,
+    tile by tile (module docstring); ``tiles`` is scratch, one int32 per tile of the grid.
+    Every candidate is written and only a hit advances the count (a branch here mispredicts
+    on most hits), so the last slot is scratch: a count of ``stride`` or more means the list
+    overflowed and must grow."""
     h2 = h * h
-    for i in prange(n):
-        neighbour_count[i] = gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2,
-                                               neighbour_list, i * stride, stride)
+    occupied = _occupied_tiles(position, n, nx, ny, nz, ix, iy, iz, reach, tiles)
+    chunks = min(occupied, TILE_CHUNKS)
+    for chunk in prange(chunks):
+        first, last = chunk * occupied // chunks, (chunk + 1) * occupied // chunks
+        most = 0
+        for k in range(first, last):
+            _, _, _, x0, x1, ylo, yhi, zlo, zhi = _tile_window(tiles[k], nx, ny, nz, reach)
+            most = max(most, _window_size(cell_start, nx, ny, x0, x1, ylo, yhi, zlo, zhi))
+        # the candidates, structure of arrays, once per run of tiles at its largest window
+        cand_x, cand_y, cand_z = np.empty(most), np.empty(most), np.empty(most)
+        cand_index, hit = np.empty(most, np.int32), np.empty(most, np.int32)
+        for k in range(first, last):
+            cx, cy, cz, x0, x1, ylo, yhi, zlo, zhi = _tile_window(tiles[k], nx, ny, nz, reach)
+            m = 0
+            for z in range(zlo, zhi):
+                for y in range(ylo, yhi):
+                    base = nx * (y + ny * z)
+                    for j in range(cell_start[base + x0], cell_start[base + x1 + 1]):
+                        cand_x[m], cand_y[m], cand_z[m] = position[j, 0], position[j, 1], position[j, 2]
+                        cand_index[m] = j
+                        m += 1
+            for z in range(cz, min(cz + reach, nz)):
+                for y in range(cy, min(cy + reach, ny)):
+                    base = nx * (y + ny * z)
+                    for i in range(cell_start[base + cx], cell_start[base + min(cx + reach, nx)]):
+                        xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
+                        for c in range(m):  # vectorised
+                            dx, dy, dz = xi - cand_x[c], yi - cand_y[c], zi - cand_z[c]
+                            hit[c] = (dx * dx + dy * dy + dz * dz) < h2
+                        first_slot, count = i * stride, 0
+                        for c in range(m):
+                            neighbour_list[first_slot + min(count, stride - 1)] = cand_index[c]
+                            count += hit[c]
+                        neighbour_count[i] = count
 
 
 def grid_neighbour_pairs(position, grid, h):
@@ -155,7 +249,8 @@ def grid_neighbour_pairs(position, grid, h):
     stride = n + 1  # room for every particle and the scratch slot: no list can overflow
     neighbour_list = np.zeros(n * stride, np.int32)
     count = np.zeros(n, np.int32)
-    build_lists(position[order], n, cell_start, *grid.args(), h, neighbour_list, stride, count)
+    build_lists(position[order], n, cell_start, *grid.args(), h, neighbour_list, stride, count,
+                np.zeros(grid.n_tiles, np.int32))
     return {(min(order[a], order[b]), max(order[a], order[b]))
             for a in range(n) for b in neighbour_list[a * stride:a * stride + count[a]] if b > a}
 

@@ -196,6 +196,7 @@ class Solver:
         self._initial_slots = neighbour_slots
         self.dim = scene.dim
         self.grid = neighbours.Grid.over_tank(scene.tank_size, scene.fluid.support_radius)
+        self._tiles = np.zeros(self.grid.n_tiles, np.int32)  # the list build's scratch
         self._centre = np.array(scene.tank_size, float) / 2.0
         self._half_extent = self._centre.copy()
         self._tank = np.array(scene.tank_size, float)
@@ -662,7 +663,7 @@ class Solver:
         while True:
             if cubic_spline:  # DFSPH: the lists here, ρ and α below
                 neighbours.build_lists(self._position, n, self._cell_start, *grid.args(), fl.support_radius,
-                                       self._neighbour_list, self._stride, self._neighbour_count)
+                                       self._neighbour_list, self._stride, self._neighbour_count, self._tiles)
             else:
                 forces.density_pressure(self._position, n, self._cell_start, *grid.args(),
                                         fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
