@@ -130,7 +130,8 @@ def scale(args):
 
 
 # the pair loops each kernel family runs every step (``--vector-report``)
-PAIR_LOOPS = {"mueller2003": {"density_and_lists": forces.density_pressure, "forces": forces.accelerations},
+PAIR_LOOPS = {"mueller2003": {"lists": neighbours.build_lists, "density": forces.density_pressure,
+                               "forces": forces.accelerations},
               "cubic_spline": {"lists": neighbours.build_lists, "density_and_factor": dfsph.density_and_factor,
                                "pressure_kick": dfsph.pressure_kick, "stiffness": dfsph.stiffness,
                                "nonpressure": dfsph.nonpressure_accelerations}}

@@ -430,7 +430,7 @@ def test_redone_step_after_particles_changed_cells(monkeypatch, overrides):
     step of Δt/4 ends."""
     clean, redone = (load_solver("dam_break_2d", overrides) for _ in range(2))
     for s in (clean, redone):
-        s.advance(0.3)  # the column is collapsing: particles cross cells every step
+        s.advance(0.4)  # the column is collapsing: particles cross cells every step
     ids_before = clean.particle_ids.copy()
     clean.step(0.001)
     assert not np.array_equal(ids_before, clean.particle_ids)  # the clean step re-sorted rows

@@ -19,7 +19,6 @@ from numba import njit, prange
 
 from .kernels import (poly6, poly6_gradient_factor, poly6_laplacian, spiky_gradient_factor,
                       viscosity_laplacian)
-from .neighbours import gather_neighbours
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # never 'nnan'/'ninf': NaN must stay detectable
 
@@ -37,39 +36,32 @@ def list_kernel_sum(position, i, neighbour_list, base, count, h2):
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def density_pressure(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, mass, c_poly6,
-                     c_spiky, rest_density, stiffness, pressure_floor, continuity_dt, reinit_density,
-                     drift_velocity, density, pressure, pressure_term, volume, neighbour_list, stride,
-                     neighbour_count):
+def density_pressure(position, n, neighbour_list, stride, neighbour_count, h, mass, c_poly6, c_spiky, rest_density,
+                     stiffness, pressure_floor, continuity_dt, reinit_density, drift_velocity, density, pressure,
+                     pressure_term, volume):
     """ρ_i evolved by the continuity equation ρ_i += Δt Σ_j m (u_i − u_j)·∇W_spiky at these
     positions with the step's ``drift_velocity`` u (Δt = ``continuity_dt``, 0 keeps ρ), never
     below m W(0), the least a kernel sum can give (a lone particle's); then replaced by the
     kernel sum Σ_j m W_poly6 (4.17, j = i included) where that reaches ``reinit_density``
     (−inf: everywhere, summation density; +inf: nowhere); then
     p_i = max(floor, k (ρ_i − ρ₀)) (4.24; ``pressure_floor`` −inf as in model.md, or 0 to
-    clamp negative pressure).
+    clamp negative pressure). Sums over the neighbour lists (``neighbours.build_lists``).
 
-    Also stores p_i/ρ_i² and m/ρ_i (what the force pass needs of each neighbour)
-    and the neighbours found: row i's first ``neighbour_count[i]`` entries of
-    ``neighbour_list[i*stride:]`` (i itself included; ``gather_neighbours``: a count of
-    ``stride`` or more means the list overflowed; the caller then grows it and calls again)."""
+    Also stores p_i/ρ_i² and m/ρ_i (what the force pass needs of each neighbour)."""
     h2 = h * h
     least = mass * poly6(0.0, h2, c_poly6)
     for i in prange(n):
         base = i * stride
-        count = gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2, neighbour_list,
-                                  base, stride)
-        listed = min(count, stride)
+        count = neighbour_count[i]
         if continuity_dt > 0.0:
             density[i] = max(density[i] + continuity_dt * _density_rate(
-                position, drift_velocity, i, neighbour_list, base, listed, h, mass, c_spiky), least)
+                position, drift_velocity, i, neighbour_list, base, count, h, mass, c_spiky), least)
         if reinit_density < math.inf:
-            summed = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, listed, h2)
+            summed = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, count, h2)
             if summed >= reinit_density:
                 density[i] = summed
         _store_pressure(i, density[i], rest_density, stiffness, pressure_floor, mass, pressure,
                         pressure_term, volume)
-        neighbour_count[i] = count
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -223,7 +215,7 @@ def accelerations(position, velocity_est, pressure_term, volume, density, n, nei
                   stride, neighbour_count, h, mass, c_poly6, c_spiky, c_visc, dim,
                   viscosity, surface_tension, threshold, use_viscosity, use_surface_tension,
                   forcing, accel):
-    """Accelerations of all particles over the neighbour lists of ``density_pressure``;
+    """Accelerations of all particles over the neighbour lists (``neighbours.build_lists``);
     ``velocity_est`` holds the velocities at this time (for viscosity). Writes ``accel``."""
     h2 = h * h
     for i in prange(n):

@@ -5,16 +5,17 @@ neighbours of a particle lie within R cells of its own along each axis.
 Each step the particles are counting-sorted by cell and every per-particle
 array is permuted into that order (as CompactNSearch does): the particles of
 one cell are then contiguous, and because the cell index runs fastest along x,
-the 2R+1 cells of a row form one contiguous index range. A particle's
-candidates are therefore (2R+1)² ranges in 3D and 2R+1 in 2D. R = 2 tests
-(5h/2)³ ≈ 15.6 h³ of space per particle against 27 h³ for R = 1, for a
-sphere of 4.2 h³: fewer wasted distance tests for a few more ranges.
+the cells of a row form one contiguous index range.
 
 The neighbour lists are built by tiles of R × R × R cells (h wide): the candidates of all
-the particles of a tile, the (3R)³ cells around it, are copied once into contiguous
-buffers, and each particle of the tile tests all of them in a loop LLVM vectorises, then
-keeps its hits (a branch-free append). Searching each particle's own (2R+1)³ cells instead,
-in (2R+1)² short ranges, cost 1.3× as much (3D water dam break, 4536 particles).
+the particles of a tile, the 3R cells per axis around it (3h), are copied once into
+contiguous buffers, and each particle of the tile tests all of them in a loop LLVM
+vectorises, then keeps its hits (a branch-free append). Searching each particle's own
+(2R+1)³ cells instead, in (2R+1)² short row ranges, cost 1.3× as much (3D water dam
+break, 4536 particles), though it tests fewer candidates ((5h/2)³ against (3h)³ at R = 2).
+The tiled search tests (3h)³ whatever R, so R = 1 (tiles of one cell) is the default: it
+sorts into 8× fewer cells and copies 9 row ranges a tile instead of 36 (list build 0.53
+against 0.58 ms, water dam break at 0.5 s; 0.42–0.46 against 0.53 ms, thesis dam break).
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ class Grid:
     reach: int
 
     @classmethod
-    def over_tank(cls, size, support_radius, reach=2):
+    def over_tank(cls, size, support_radius, reach=1):
         """Cells at least h/reach wide along each axis; an axis of zero extent (2D) gets one cell."""
         shape, cell = [], []
         for extent in size:
@@ -114,40 +115,6 @@ def sort_by_cell(position, n, grid, cell, cell_start, order):
     """Fill ``order`` (the permutation into cell order) and ``cell_start`` (see _counting_sort)."""
     _cell_indices(position, n, cell, *grid.args())
     _counting_sort(cell, n, grid.n_cells, cell_start, order)
-
-
-@njit(inline="always", cache=True)
-def row_range(cell_start, cx, cy, cz, nx, ny, reach):
-    """Sorted-index range of cells (cx−R..cx+R, cy, cz): contiguous in cell order."""
-    lo = max(cx - reach, 0)
-    hi = min(cx + reach, nx - 1)
-    base = nx * (cy + ny * cz)
-    return cell_start[base + lo], cell_start[base + hi + 1]
-
-
-@njit(inline="always", cache=True)
-def axis_window(c, n, reach):
-    """Cells c−R..c+R clipped to the grid, as range() bounds."""
-    return max(c - reach, 0), min(c + reach + 1, n)
-
-
-@njit(inline="always", cache=True)
-def gather_neighbours(position, i, cell_start, nx, ny, nz, ix, iy, iz, reach, h2, neighbour_list, base, stride):
-    """The particles closer than h to i (i included) into ``neighbour_list[base:]``; returns
-    their count. Every candidate is written and only a hit advances the count (a branch here
-    mispredicts on most hits and costs 1.4×), so the last slot is scratch: a count of
-    ``stride`` or more means the list overflowed and must grow."""
-    cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
-    xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
-    count = 0
-    for z in range(*axis_window(cz, nz, reach)):
-        for y in range(*axis_window(cy, ny, reach)):
-            lo, hi = row_range(cell_start, cx, y, z, nx, ny, reach)
-            for j in range(lo, hi):
-                dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
-                neighbour_list[base + min(count, stride - 1)] = j
-                count += (dx * dx + dy * dy + dz * dz) < h2
-    return count
 
 
 @njit(cache=True, nogil=True)

@@ -659,17 +659,9 @@ class Solver:
             # there reaches REINIT_FULL ρ₀): the free surface keeps its evolved ρ, which a short
             # kernel sum would take pressure from (the dam-break front fell behind, RMS 0.10 → 0.32)
             reinit = REINIT_FULL * fl.rest_density if continuity_dt > 0.0 and self._density_reinit_due() else np.inf
-        evolved_from = self._density[:n].copy() if continuity_dt > 0.0 else None
         while True:
-            if cubic_spline:  # DFSPH: the lists here, ρ and α below
-                neighbours.build_lists(self._position, n, self._cell_start, *grid.args(), fl.support_radius,
-                                       self._neighbour_list, self._stride, self._neighbour_count, self._tiles)
-            else:
-                forces.density_pressure(self._position, n, self._cell_start, *grid.args(),
-                                        fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
-                                        fl.rest_density, fl.stiffness, self.pressure_floor, continuity_dt, reinit,
-                                        self._drift_velocity, self._density, self._pressure, self._pressure_term,
-                                        self._volume, self._neighbour_list, self._stride, self._neighbour_count)
+            neighbours.build_lists(self._position, n, self._cell_start, *grid.args(), fl.support_radius,
+                                   self._neighbour_list, self._stride, self._neighbour_count, self._tiles)
             most = int(self._neighbour_count[:n].max()) if n else 0
             # the last slot is the append's scratch: a full list overflowed and grows; lists
             # under half full (a compressed moment has passed) shrink, to no less than at the start
@@ -678,9 +670,7 @@ class Solver:
                 break
             self._stride = max(int(most * LIST_GROWTH) + 2, self._least_slots)  # and search again
             self._neighbour_list = np.zeros(self._capacity * self._stride, np.int32)
-            if continuity_dt > 0.0:  # from the same ρ: the search also advanced it
-                self._density[:n] = evolved_from
-        if cubic_spline:
+        if cubic_spline:  # DFSPH, ρ and α
             if self._pair_gradient.shape[1] != self._neighbour_list.size:  # 4 B a component suffice
                 self._pair_gradient = np.zeros((3, self._neighbour_list.size), np.float32)
             dfsph.density_and_factor(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
@@ -688,6 +678,11 @@ class Solver:
                                      *self.wall_args(), self._density, self._alpha, self._pair_gradient,
                                      self._wall_gradient, self._wall_fraction, self._fluid_gradient,
                                      self._gradient_squares)
+        else:
+            forces.density_pressure(self._position, n, self._neighbour_list, self._stride, self._neighbour_count,
+                                    fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky, fl.rest_density,
+                                    fl.stiffness, self.pressure_floor, continuity_dt, reinit, self._drift_velocity,
+                                    self._density, self._pressure, self._pressure_term, self._volume)
         self.pass_seconds["sort"] += t1 - t0
         self.pass_seconds["density"] += time.perf_counter() - t1
 
