@@ -35,7 +35,9 @@ run: build
 	source $(VENV)/bin/activate && source install/setup.bash && \
 	  $(if $(DURATION),timeout --preserve-status -s INT $(DURATION)) install/sph_ros/lib/sph_ros/tank \
 	  --ros-args --params-file config/tank.yaml -p mcap_path:=$(RUN_DIR)/tank.mcap -p rerun:=$(RUN_DIR)/tank.rrd
-	@echo "recorded: $(RUN_DIR)/tank.mcap $(RUN_DIR)/tank.rrd  (replay: install/sph_ros/lib/sph_ros/replay $(RUN_DIR)/tank.mcap; view: .venv/bin/rerun $(RUN_DIR)/tank.rrd)"
+	@if [ -e $(RUN_DIR)/tank.mcap ]; then \
+	  echo "recorded: $(RUN_DIR)/tank.mcap $(RUN_DIR)/tank.rrd  (replay: install/sph_ros/lib/sph_ros/replay $(RUN_DIR)/tank.mcap; view: .venv/bin/rerun $(RUN_DIR)/tank.rrd)"; \
+	else echo "nothing recorded: the node stopped before its solver was ready (the first start compiles; run longer)"; fi
 
 test: build
 	$(VENV)/bin/ruff check sph_ros test tools launch
