@@ -264,6 +264,15 @@ def _launch_nodes(path):
     return nodes
 
 
+def _launch_defaults(path):
+    """{name: default_value} of each ``DeclareLaunchArgument`` in a launch file."""
+    import ast
+    return {call_.args[0].value: {k.arg: k.value for k in call_.keywords}["default_value"].value
+            for call_ in ast.walk(ast.parse(path.read_text()))
+            if isinstance(call_, ast.Call) and getattr(call_.func, "id", None) == "DeclareLaunchArgument"
+            and isinstance({k.arg: k.value for k in call_.keywords}.get("default_value"), ast.Constant)}
+
+
 def test_the_rviz_layout_and_the_launch_file_fit_the_node(robot):
     """rviz/tank.rviz shows topics the running tank publishes, with the types its displays
     take, in the tank's frame; launch/tank.launch.py starts an installed executable with
@@ -289,6 +298,9 @@ def test_the_rviz_layout_and_the_launch_file_fit_the_node(robot):
     ours = [n for n in nodes if n[0] == "sph_ros"]
     assert [n[1] for n in ours] == ["tank"] and executable("tank")
     assert ours[0][2] and set(ours[0][2]) <= set(declared), (ours[0][2], declared)
+    # the launch file passes its own scene argument: its default is the node's
+    from sph_ros.scene import DEFAULT_SCENE
+    assert _launch_defaults(ROOT / "launch" / "tank.launch.py")["scene"] == defaults["scene"] == DEFAULT_SCENE
     share = ROOT / "install" / "sph_ros" / "share" / "sph_ros"
     for installed in ("config/tank.yaml", "rviz/tank.rviz", "launch/tank.launch.py"):
         assert (share / installed).is_file(), installed
