@@ -118,14 +118,18 @@ def sort_by_cell(position, n, grid, cell, cell_start, order):
 
 
 @njit(cache=True, nogil=True)
-def _occupied_tiles(position, n, nx, ny, nz, ix, iy, iz, reach, tiles):
+def _occupied_tiles(cell_start, nx, ny, nz, reach, tiles):
     """The tiles holding a particle, in index order, into the front of ``tiles`` (one slot
-    per tile of the grid, used first as their marks); returns their number."""
+    per tile of the grid, used first as their marks), read off the sort's ``cell_start``;
+    returns their number."""
     ntx, nty = -(-nx // reach), -(-ny // reach)
     tiles[:] = 0
-    for i in range(n):
-        cx, cy, cz = particle_cell(position, i, nx, ny, nz, ix, iy, iz)
-        tiles[cx // reach + ntx * (cy // reach + nty * (cz // reach))] = 1
+    for cz in range(nz):
+        for cy in range(ny):
+            base = nx * (cy + ny * cz)
+            for cx in range(nx):
+                if cell_start[base + cx + 1] > cell_start[base + cx]:
+                    tiles[cx // reach + ntx * (cy // reach + nty * (cz // reach))] = 1
     count = 0
     for t in range(len(tiles)):
         if tiles[t]:
@@ -168,7 +172,7 @@ def build_lists(position, n, cell_start, nx, ny, nz, ix, iy, iz, reach, h, neigh
     on most hits), so the last slot is scratch: a count of ``stride`` or more means the list
     overflowed and must grow."""
     h2 = h * h
-    occupied = _occupied_tiles(position, n, nx, ny, nz, ix, iy, iz, reach, tiles)
+    occupied = _occupied_tiles(cell_start, nx, ny, nz, reach, tiles)
     chunks = min(occupied, TILE_CHUNKS)
     for chunk in prange(chunks):
         first, last = chunk * occupied // chunks, (chunk + 1) * occupied // chunks
