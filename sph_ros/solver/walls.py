@@ -243,10 +243,7 @@ def near_a_wall(x, tank, dim, h):
     return near or (dim == 3 and min(x[1], tank[1] - x[1]) < h)
 
 
-# The three entry points (density, Laplacian, friction) are compiled once and called, not
-# inlined: inlined into each pass's parallel loops they took the water scene's first compile
-# to 65 s and 1.5 GB (stiffness alone 33 s); called, 22 s and 0.35 GB, each pass as fast.
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def wall_density(x, tank, dim, table, inv_step, h, edges, corners):
     """(F, ∂F/∂x, ∂F/∂y, ∂F/∂z) at point x over the box's walls (2D: the four lines of
     the x–z plane): the density fraction (1) the walls add and its gradient (1/m). At the
@@ -279,7 +276,7 @@ def _plane_density(x, tank, dim, table, inv_step):
     return f, gx, gy, gz
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def wall_laplacian(x, tank, dim, table, inv_step):
     """∇²F at point x, 1/m² (the walls' share of the colour field's Laplacian)."""
     lo, hi = _along(x, 0, tank, table, LAPLACIAN, inv_step)
@@ -292,7 +289,7 @@ def wall_laplacian(x, tank, dim, table, inv_step):
     return total
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True)
 def wall_friction(x, v, tank, dim, table, inv_step):
     """Σ over planes of Tn (v·n) n + Tt v_t for a particle at x moving at v, 1/m²·m/s: the walls at rest in the
     viscosity sum (times 2(dim + 2) ν it is the acceleration; Tn, Tt < 0 oppose v)."""
