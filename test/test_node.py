@@ -320,7 +320,7 @@ def test_bad_commands_change_nothing(tank):
     assert np.isfinite(p).all() and len(p) == len(before)
     log = output(proc)
     assert "push refused: non-finite" in log and "droplet refused" in log and "vortex refused" in log
-    assert "overlaps the water" in log
+    assert "is in the water" in log
 
 
 @pytest.mark.parametrize("sig, ignore_sigint", [(signal.SIGINT, False), (signal.SIGTERM, False),

@@ -119,7 +119,7 @@ def test_requests_run_on_the_solver_thread_in_order():
             loop.submit(lambda s: s.add_droplet((9.0, 0.0, 0.5), 0.04)).wait(10)
             raise AssertionError("a droplet outside the tank must raise in the caller")
         except ValueError as exc:
-            assert "does not fit" in str(exc)
+            assert "outside the tank" in str(exc)
 
 
 def test_pause_freezes_the_snapshot():

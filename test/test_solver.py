@@ -259,7 +259,7 @@ def test_droplet_growth_and_cap():
     assert np.isfinite(s.positions).all() and inside_tank(s)
 
 
-@pytest.mark.parametrize("centre, radius", [((1.19, 0.25, 0.4), 0.04), ((0.5, 0.25, -0.1), 0.02),
+@pytest.mark.parametrize("centre, radius", [((1.25, 0.25, 0.4), 0.04), ((0.5, 0.25, -0.1), 0.02),
                                             ((np.nan, 0.2, 0.3), 0.03), ((0.5, 0.25, 0.4), -1.0)])
 def test_bad_droplet_refused(centre, radius):
     s = load_solver("dam_break_3d")
@@ -477,7 +477,7 @@ def test_forcing_change_shortens_the_next_step():
 
 def test_a_droplet_touching_the_surface_joins_it():
     """A ball reaching into the water adds only its points a spacing or more from every particle
-    (before: refused whole if it came within a spacing); one centred in the water is refused."""
+    (before: refused whole if it came within a spacing); one in the water is refused."""
     s = load_solver("hydrostatic_3d_water")
     water = s.positions.copy()
     top = water[:, 2].max()
@@ -493,10 +493,31 @@ def test_a_droplet_touching_the_surface_joins_it():
     assert np.isfinite(s.positions).all() and s.max_compression() < 0.05
 
 
+def test_a_droplet_reaching_past_the_lid_is_moved_under_it():
+    """A ball poking out of the tank (a drop poured in at the lid, a click by a wall) lands
+    where it fits, nearest to where it was asked for; one wholly outside is refused."""
+    s = load_solver("dam_break_3d_water")
+    lid, radius = s.scene.tank_size[2], 0.04
+    asked = (0.9, 0.49, lid + 0.02)  # 2 cm above the lid, 1 cm inside the y = 0.5 m wall
+    fitted = s.fit_droplet(asked, radius)
+    np.testing.assert_allclose(fitted, (0.9, 0.5 - radius, lid - radius))
+    n = s.n
+    added = s.add_droplet(asked, radius)
+    new = s.positions[s.particle_ids >= n]
+    assert added == len(new) > 0 and inside_tank(s)
+    # the same ball as one asked for where it fits: the lattice points of the fitted ball
+    np.testing.assert_allclose(new.mean(0), fitted, atol=s.spacing)
+    for outside in ((0.9, 0.25, lid + 0.05), (-0.05, 0.25, 0.3)):
+        with pytest.raises(ValueError, match="outside the tank"):
+            s.fit_droplet(outside, radius)
+    with pytest.raises(ValueError, match="wider than the tank"):
+        s.fit_droplet((0.6, 0.25, 0.3), 0.3)
+
+
 @pytest.mark.parametrize("scene, centre, radius, words", [
     ("dam_break_3d", (0.8, 0.25, 0.4), 0.01, "smaller than the particle spacing"),
     ("dam_break_3d", (0.8, 0.25, 0.4), 0.0, "radius must be positive"),
-    ("dam_break_3d", (0.2, 0.25, 0.25), 0.04, "overlaps the water"),
+    ("dam_break_3d", (0.2, 0.25, 0.25), 0.04, "is in the water"),
     ("dam_break_2d", (0.8, 0.3, 0.4), 0.04, "y = 0"),
     ("full_tank_2d", (0.3, 0.0, 0.3), 0.04, "holds at most")])
 def test_droplet_refused_with_its_reason(scene, centre, radius, words):

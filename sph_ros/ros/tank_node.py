@@ -438,9 +438,12 @@ class TankNode(Node):
         radius = self.get_parameter("droplet_radius").value
 
         def drop(s):
-            added = s.add_droplet((msg.x, msg.y, msg.z), radius)
-            self.get_logger().info(f"droplet of {added} particles at ({msg.x:.3f}, {msg.y:.3f}, "
-                                   f"{msg.z:.3f}); {s.n} particles")
+            requested = (msg.x, msg.y, msg.z)
+            added = s.add_droplet(requested, radius)
+            x, y, z = s.fit_droplet(requested, radius)
+            moved = "" if (x, y, z) == requested else " (moved in to fit the tank)"
+            self.get_logger().info(f"droplet of {added} particles at ({x:.3f}, {y:.3f}, {z:.3f}){moved}; "
+                                   f"{s.n} particles")
         self._submit_command("droplet", drop)
 
     def _on_imu(self, msg):

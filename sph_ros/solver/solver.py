@@ -509,20 +509,36 @@ class Solver:
         axes = (0, 1, 2) if self.dim == 3 else (0, 2)
         return int(np.prod([int(self.scene.tank_size[a] / self.spacing + 1e-9) for a in axes]))
 
-    def _inside(self, point, margin=0.0, axes=None):
-        axes = axes or ((0, 1, 2) if self.dim == 3 else (0, 2))
-        return all(margin <= point[a] <= self.scene.tank_size[a] - margin for a in axes)
+    def _inside(self, point, axes):
+        return all(0.0 <= point[a] <= self.scene.tank_size[a] for a in axes)
+
+    def fit_droplet(self, centre, radius):
+        """The centre (m) nearest to ``centre`` at which a ball of ``radius`` m lies inside the
+        tank: ``centre`` itself where the ball fits, else moved in along each axis it pokes out
+        of. ValueError if the ball lies wholly outside the tank (its centre more than a radius
+        beyond a wall) or is wider than the tank."""
+        fitted = np.array(centre, float)
+        for a in ((0, 1, 2) if self.dim == 3 else (0, 2)):
+            size = self.scene.tank_size[a]
+            if not -radius <= fitted[a] <= size + radius:
+                raise ValueError(f"droplet of radius {radius:g} m at {np.asarray(centre).tolist()} m lies "
+                                 f"outside the tank {self._tank_text()}")
+            if 2.0 * radius > size:
+                raise ValueError(f"droplet of radius {radius:g} m is wider than the tank {self._tank_text()}")
+            fitted[a] = min(max(fitted[a], radius), size - radius)
+        return fitted
 
     def add_droplet(self, centre, radius, velocity=(0.0, 0.0, 0.0)):
         """Add a ball (2D: disc) of fluid of ``radius`` m at ``centre`` (tank frame, m) moving
-        at ``velocity`` m/s, on the lattice of the initial blocks; where the ball reaches into
-        the water only its points at least one spacing from every particle are added (a drop
-        poured onto the surface joins it), so no new particle sits closer than the rest
-        spacing. Refused with a ValueError saying why (ParticleCapacityError past
-        ``max_particles``), changing nothing, if the radius is below the particle spacing, the
-        ball does not fit inside the tank, its centre is in the water (closer than one spacing
-        to a particle), the tank would then hold more than ``rest_capacity``, or a 2D scene
-        gets y ≠ 0. Returns the particles added."""
+        at ``velocity`` m/s, on the lattice of the initial blocks; only its points at least one
+        spacing from every particle are added (a drop poured onto the surface or into a splash
+        fills the room there is), so no new particle sits closer than the rest spacing. A ball
+        that reaches past a wall or the lid is first moved in until it fits (``fit_droplet``: a
+        drop poured in at the lid lands under it). Refused with a ValueError saying why
+        (ParticleCapacityError past ``max_particles``), changing nothing, if the radius is below
+        the particle spacing, the ball lies wholly outside the tank or is wider than it, it has
+        no point a spacing from the water (it is in the water), the tank would then hold more
+        than ``rest_capacity``, or a 2D scene gets y ≠ 0. Returns the particles added."""
         centre = np.array(centre, float)
         velocity = np.array(velocity, float)
         radius = float(radius)
@@ -537,28 +553,21 @@ class Solver:
         if self.dim == 2 and (centre[1] != 0.0 or velocity[1] != 0.0):
             raise ValueError(f"a 2D scene lives at y = 0 (x–z plane); got y = {centre[1]:g} m, "
                              f"vy = {velocity[1]:g} m/s")
-        if not self._inside(centre, margin=radius):
-            raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m does not fit inside "
-                             f"the tank {self._tank_text()}")
+        centre = self.fit_droplet(centre, radius)
         box = lattice_points(centre - radius, centre + radius, self.spacing, self.dim)
         points = box[((box - centre) ** 2).sum(1) <= radius * radius]
         if self.n + len(points) > self.rest_capacity():  # the whole ball, before any of it is left out
             raise ValueError(f"the tank holds at most {self.rest_capacity()} particles at rest density; "
                              f"it has {self.n}, the droplet would add {len(points)}")
-        # the water within a spacing of the ball (a box test first: the distances are then few);
-        # it holds any particle within a spacing of the centre too
+        # the water within a spacing of the ball (a box test first: the distances are then few)
         close = self.positions[(np.abs(self.positions - centre) <= radius + self.spacing).all(1)]
-        nearest = float(np.sqrt(((close - centre) ** 2).sum(1).min())) if len(close) else math.inf
-        if nearest < self.spacing:
-            raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m overlaps the water "
-                             f"(a particle {nearest:.3g} m from its centre); drop it into empty space")
         if len(close):  # in blocks of points, so that a large ball by a full tank stays small in memory
             gap = np.concatenate([((block[:, None, :] - close[None, :, :]) ** 2).sum(2).min(1)
                                   for block in np.array_split(points, max(1, len(points) // 64))])
             points = points[gap >= (self.spacing * (1.0 - SPACING_ROUNDING)) ** 2]
             if not len(points):
-                raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m lies within a "
-                                 f"spacing of the water everywhere; drop it into empty space")
+                raise ValueError(f"droplet of radius {radius:g} m at {centre.tolist()} m is in the water: "
+                                 f"none of it lies a spacing from every particle; drop it into empty space")
         self._ensure_capacity(self.n + len(points))
         self._append(points, velocity)
         self.epoch += 1
