@@ -2,7 +2,7 @@
 # Fluid parameters (viscosity, surface_tension, stiffness, ...) default to the scene's values.
 /tank:
   ros__parameters:
-    scene: dam_break_3d        # name in config/scenes or a path to a scene YAML (read-only); as water: dam_break_3d_water
+    scene: dam_break_3d_water  # name in config/scenes or a path to a scene YAML (read-only); the thesis model: dam_break_3d
     rate_hz: 60.0              # Hz: one period of simulated time per tick
     frame_id: tank             # tank frame: metres, z up (REP-103)
     parent_frame: world        # static transform parent_frame -> tank on /tf_static (needs tf2_ros); "" = none
@@ -15,7 +15,7 @@
     vortex_strength: 8.0       # m/s², peak tangential acceleration
     droplet_radius: 0.04       # m
     max_particles: 0           # 0 = the scene's max_particles
-    # pressure_solver defaults to the scene's (wcsph | pcisph); settable while running
+    # pressure_solver defaults to the scene's (wcsph | pcisph | dfsph); settable while running
     mcap_path: ""              # .mcap to record (rosbag2-compatible); empty = off
     mcap_compression: zstd     # zstd, lz4 or none
     mcap_decimation: 1         # record every k-th cloud (and mesh)

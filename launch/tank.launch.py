@@ -2,7 +2,7 @@
 ``rviz2`` are not on PyPI).
 
     ros2 launch sph_ros tank.launch.py                       # tank + RViz
-    ros2 launch sph_ros tank.launch.py rviz:=false scene:=dam_break_3d_water
+    ros2 launch sph_ros tank.launch.py rviz:=false scene:=dam_break_3d   # the thesis model
 """
 from pathlib import Path
 
@@ -20,7 +20,7 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("config", default_value=str(share / "config" / "tank.yaml"),
                               description="parameter file of the tank node"),
-        DeclareLaunchArgument("scene", default_value="dam_break_3d",
+        DeclareLaunchArgument("scene", default_value="dam_break_3d_water",
                               description="scene name (config/scenes) or path to a scene YAML"),
         DeclareLaunchArgument("parent_frame", default_value="world",
                               description="frame the tank hangs from (static transform to 'tank')"),

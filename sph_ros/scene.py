@@ -55,9 +55,9 @@ SCHEMA = {
 BLOCK_SCHEMA = {"min": list, "max": list}
 
 
-# the tank's default: the thesis model (model.md) until its water twin, ``dam_break_3d_water``,
-# keeps real time through the collapse (README, "Water": 0.53 of it over the first 2 s)
-DEFAULT_SCENE = "dam_break_3d"
+# the tank's default: water (DFSPH, cubic spline, walls in the sums); the thesis model
+# (model.md) is its twin ``dam_break_3d``
+DEFAULT_SCENE = "dam_break_3d_water"
 
 
 def scene_directory() -> Path:
