@@ -274,6 +274,18 @@ def test_bad_droplet_refused(centre, radius):
     assert s.n == n
 
 
+def test_stiffness_refused_where_nothing_uses_it():
+    """DFSPH has no equation of state: a new k would be taken and do nothing, so it is refused
+    with the reason (the same k, as a parameter set that leaves it alone sends, is no change)."""
+    s = load_solver("dam_break_3d_water")
+    before = s.fluid
+    with pytest.raises(ValueError, match="no stiffness"):
+        s.set_parameters(stiffness=30.0)
+    assert s.fluid == before
+    s.set_parameters(stiffness=before.stiffness, viscosity=0.02)
+    assert s.fluid.viscosity == 0.02
+
+
 @pytest.mark.parametrize("name, value, words", [
     ("viscosity", -1.0, "outside"), ("stiffness", float("nan"), "finite"),
     ("surface_tension", 1e9, "outside"), ("particle_mass", 1.0, "cannot change"),

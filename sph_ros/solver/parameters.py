@@ -56,7 +56,8 @@ FLUID_PARAMETERS = {
         ParameterSpec("surface_threshold", "l", "1/m", 0.0, 1.0e4, True,
                       "colour-field gradient |n| above which surface tension acts (Müller et al. 2003)"),
         ParameterSpec("stiffness", "k", "m²/s² (J/kg)", 1.0e-3, 1.0e6, True,
-                      "gas stiffness of the equation of state p = k(ρ − ρ₀) of Müller et al. 2003"),
+                      "gas stiffness of the equation of state p = k(ρ − ρ₀) of Müller et al. 2003 (WCSPH; "
+                      "DFSPH has none)"),
         ParameterSpec("restitution", "c_R", "1", 0.0, 1.0, True,
                       "restitution of wall collisions, 0 = perfectly inelastic (Kelager 2006, collision handling)"),
     )

@@ -150,8 +150,14 @@ def check_fluid_change(scene, fluid, changes) -> FluidParameters:
     """The fluid parameters that ``changes`` (live ones, by name) make of ``fluid`` on
     ``scene``, validated against ``FLUID_PARAMETERS`` and the scene's terms (a term it
     disables cannot be switched on); raises ValueError with the reason. Pure: the node checks
-    a whole parameter set with it before anything is applied."""
+    a whole parameter set with it before anything is applied. A stiffness change is refused
+    where no solver that the scene's kernel runs has an equation of state (DFSPH on the cubic
+    spline): it would be taken and do nothing."""
     new = fluid.updated(**changes)
+    if new.stiffness != fluid.stiffness and "wcsph" not in SOLVERS_OF_KERNEL[scene.kernel]:
+        raise ValueError(f"scene {scene.name} runs {', '.join(SOLVERS_OF_KERNEL[scene.kernel])} on kernel "
+                         f"{scene.kernel}, which is incompressible and has no stiffness k; k is model.md's "
+                         f"WCSPH (the thesis scenes, e.g. dam_break_3d)")
     for term, enabled in (("surface_tension", scene.surface_tension_enabled),
                           ("viscosity", scene.viscosity_enabled)):
         value = changes.get(term)
