@@ -50,7 +50,7 @@ SCHEMA = {
     "walls": str,
     "dfsph": {"density_error_target": float, "divergence_error_target": float, "max_density_error": float,
               "min_iterations": int,
-              "divergence_min_iterations": int, "max_iterations": int, "xsph": float},
+              "divergence_min_iterations": int, "max_iterations": int, "relaxation": float, "xsph": float},
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
 
@@ -226,10 +226,12 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
     if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
             and df.density_error_target <= df.max_density_error < 1.0
             and 1 <= df.min_iterations <= df.max_iterations <= 1000
-            and 1 <= df.divergence_min_iterations <= df.max_iterations and 0.0 <= df.xsph < 1.0):
+            and 1 <= df.divergence_min_iterations <= df.max_iterations and 0.0 <= df.xsph < 1.0
+            and 0.0 < df.relaxation < 2.0):
         raise SceneError(f"{source}: dfsph needs 0 < density_error_target, divergence_error_target < 0.1, "
                          f"density_error_target ≤ max_density_error < 1, "
-                         f"1 ≤ min_iterations, divergence_min_iterations ≤ max_iterations ≤ 1000 and 0 ≤ xsph < 1")
+                         f"1 ≤ min_iterations, divergence_min_iterations ≤ max_iterations ≤ 1000, 0 ≤ xsph < 1 "
+                         f"and 0 < relaxation < 2")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),
@@ -241,7 +243,8 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
                  kernel=kernel, walls=walls,
                  dfsph=replace(df, density_error_target=float(df.density_error_target),
                                max_density_error=float(df.max_density_error),
-                               divergence_error_target=float(df.divergence_error_target), xsph=float(df.xsph)))
+                               divergence_error_target=float(df.divergence_error_target), xsph=float(df.xsph),
+                               relaxation=float(df.relaxation)))
 
 
 def load_solver(name_or_path=DEFAULT_SCENE, overrides=None, **solver_options) -> Solver:

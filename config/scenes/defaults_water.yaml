@@ -20,4 +20,5 @@ dfsph:
   min_iterations: 2              # density solve (as SPlisHSPlasH)
   divergence_min_iterations: 1   # divergence solve (as SPlisHSPlasH)
   max_iterations: 100
+  relaxation: 1.3                # ω of the density solve's Jacobi steps (over-relaxed: 1/3 fewer iterations at rest)
   xsph: 0.03                     # XSPH velocity smoothing ε (Monaghan 1989): damps particle-scale motion

@@ -135,10 +135,11 @@ SURFACE_NEIGHBOURS = {3: 20, 2: 7}
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
               alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
-              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio):
+              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation):
     """One iteration's κ (m²/s²) into ``kappa`` and κ/ρ into ``kappa_ratio``, from the rate of
     density change of the current v*, Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + the walls';
-    returns the mean and the largest error it corrects: density solve
+    κ is the error's Jacobi step scaled by ``relaxation`` ω. Returns the mean and the largest
+    error it corrects: density solve
     max(ρ + Δt Dρ/Dt − ρ₀, 0)/ρ₀, divergence solve max(Dρ/Dt, 0) Δt/ρ₀ over particles with
     at least ``surface`` neighbours (the others take no κᵛ). One pass (rate, walls, κ and
     the error) rather than four.
@@ -176,7 +177,7 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
             error = max(rate, 0.0) * dt if neighbour_count[i] - 1 >= surface else 0.0
         else:
             error = max(density[i] + dt * rate - rest_density, 0.0)
-        k = error * a / (dt * dt)
+        k = relaxation * error * a / (dt * dt)
         kappa[i] = k
         kappa_ratio[i] = k / density[i]
         total += error
@@ -265,6 +266,7 @@ def _solve(s, dt, kappa_sum, divergence):
     target = settings.divergence_error_target if divergence else settings.density_error_target
     largest_allowed = math.inf if divergence else settings.max_density_error
     least = settings.divergence_min_iterations if divergence else settings.min_iterations
+    relaxation = 1.0 if divergence else settings.relaxation
     lists = (s._neighbour_list, s._stride, s._neighbour_count, s._pair_gradient)
     predict = not divergence and s.scene.walls == "volume"
     kick_walls = s._predicted_wall_gradient if predict else s._wall_gradient
@@ -279,7 +281,8 @@ def _solve(s, dt, kappa_sum, divergence):
         error, largest = stiffness(s._position, s._velocity, n, *lists, fl.rest_density, s._density, s._alpha,
                                    s._wall_gradient, dt, divergence, SURFACE_NEIGHBOURS[s.dim], predict,
                                    s._wall_fraction, s._fluid_gradient, s._gradient_squares, tank, dim, table,
-                                   inv_step, fl.support_radius, edges, corners, s._predicted, kick_walls, kappa, ratio)
+                                   inv_step, fl.support_radius, edges, corners, s._predicted, kick_walls, kappa, ratio,
+                                   relaxation)
         if (iteration >= least and error < target and largest <= largest_allowed) \
                 or iteration >= settings.max_iterations:
             return iteration, error

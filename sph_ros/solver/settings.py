@@ -44,6 +44,14 @@ class DfsphSettings:
     ``max_density_error``: a mean alone left single particles driven into a wall or a
     corner compressed by several per cent.
 
+    ``relaxation`` ω scales each density-solve iteration's κ (over-relaxed Jacobi; Saad 2003,
+    "Iterative Methods for Sparse Linear Systems", ch. 4; 1 = the papers' step). α is the
+    system's diagonal, so ω = 1 is plain Jacobi, which removes smooth errors slowly: at rest
+    the solve spends its iterations rebuilding the half of the hydrostatic pressure that the
+    warm start leaves out. ω > 1 takes longer steps along them; too large a one overshoots
+    the particle-scale modes (measured in the README: 1.3 cut the iterations at rest by a
+    third, 1.6 left 0.15 % mean compression and the settling stalled).
+
     ``xsph`` ε smooths each step's final velocities towards their neighbours',
     v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij, ρ̄_ij = (ρ_i + ρ_j)/2 (Monaghan 1989, "On the
     problem of penetration in particle methods"; 0 = off): numerical damping of
@@ -55,6 +63,7 @@ class DfsphSettings:
     min_iterations: int = 2
     divergence_min_iterations: int = 1
     max_iterations: int = 100
+    relaxation: float = 1.0
     xsph: float = 0.0
 
 
