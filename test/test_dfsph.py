@@ -114,6 +114,30 @@ def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
     assert np.isfinite(s.positions).all() and inside_tank(s) and s.retries == 0
 
 
+def test_over_relaxed_density_solve_takes_fewer_iterations_at_rest():
+    """ω = 1.3 (the water scenes' ``dfsph.relaxation``) against the papers' ω = 1 on the same
+    tank at rest for 0.5 s: at least a fifth fewer density-solve iterations a step (measured
+    2026-12-17: 13.5 → 8.9 over the first second), with the compression still within issue
+    10's bounds (mean compression ≤ 0.1 %, none above 1 %) and no energy gained."""
+    figures = {}
+    for relaxation in (1.0, 1.3):
+        s = load_solver("hydrostatic_3d_water", {"dfsph": {"relaxation": relaxation}})
+        mass, g = s.fluid.particle_mass, -s.fluid.gravity[2]
+        start = metrics.mechanical_energy(s.positions, s.velocities, mass, g)
+        iterations, steps, largest, highest = 0, 0, 0.0, start
+        while s.time < 0.5 - 1e-9:
+            s.step()
+            iterations += s.last_iterations
+            steps += 1
+            largest = max(largest, s.max_compression())
+            highest = max(highest, metrics.mechanical_energy(s.positions, s.velocities, mass, g))
+        compression = float(np.maximum(s.densities / s.fluid.rest_density - 1.0, 0.0).mean())
+        figures[relaxation] = (iterations / steps, largest, compression, highest - start)
+    assert figures[1.3][0] < 0.8 * figures[1.0][0]
+    for per_step, largest, mean, gain in figures.values():
+        assert largest < 0.01 and mean < 0.001 and gain <= 1e-3 * abs(start)  # issue 10: 1 %
+
+
 def test_water_at_rest_settles(water_at_rest):
     """XSPH (``dfsph.xsph``) damps the particle-scale motion the physical viscosity cannot
     reach at this resolution. Measured after 3 s (2026-12-15): kinetic energy 0.0006 J,
@@ -210,7 +234,9 @@ def test_periods_land_without_a_sliver_of_a_step(period):
     ({"pressure_solver": "pcisph", "kernel": "mueller2003"}, "walls: volume is tabulated"),
     ({"density": "continuity", "negative_pressure": False}, "continuity is WCSPH"),
     ({"walls": "soft"}, "walls must be one of"),
-    ({"dfsph": {"xsph": 1.5}}, "0 ≤ xsph < 1")])
+    ({"dfsph": {"xsph": 1.5}}, "0 ≤ xsph < 1"),
+    ({"dfsph": {"relaxation": 2.0}}, "0 < relaxation < 2"),
+    ({"dfsph": {"relaxation": 0.0}}, "0 < relaxation < 2")])
 def test_invalid_combinations_are_scene_errors(overrides, words):
     with pytest.raises(SceneError, match=words):
         load_scene("dam_break_2d_water", overrides)
