@@ -134,7 +134,7 @@ def test_over_relaxed_density_solve_takes_fewer_iterations_at_rest():
         compression = float(np.maximum(s.densities / s.fluid.rest_density - 1.0, 0.0).mean())
         figures[relaxation] = (iterations / steps, largest, compression, highest - start)
     assert figures[1.3][0] < 0.8 * figures[1.0][0]
-    for per_step, largest, mean, gain in figures.values():
+    for _, largest, mean, gain in figures.values():
         assert largest < 0.01 and mean < 0.001 and gain <= 1e-3 * abs(start)  # issue 10: 1 %
 
 

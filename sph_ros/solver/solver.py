@@ -154,7 +154,7 @@ def check_fluid_change(scene, fluid, changes) -> FluidParameters:
     where no solver that the scene's kernel runs has an equation of state (DFSPH on the cubic
     spline): it would be taken and do nothing."""
     new = fluid.updated(**changes)
-    if new.stiffness != fluid.stiffness and "wcsph" not in SOLVERS_OF_KERNEL[scene.kernel]:
+    if new.stiffness != fluid.stiffness and all(name in INCOMPRESSIBLE for name in SOLVERS_OF_KERNEL[scene.kernel]):
         raise ValueError(f"scene {scene.name} runs {', '.join(SOLVERS_OF_KERNEL[scene.kernel])} on kernel "
                          f"{scene.kernel}, which is incompressible and has no stiffness k; k is model.md's "
                          f"WCSPH (the thesis scenes, e.g. dam_break_3d)")
