@@ -57,6 +57,7 @@ class Snapshot:
     external_impulse: tuple = (0.0,) * 6  # ``Solver.external_impulse`` (N·s, N·m·s)
     epoch: int = 0                    # ``Solver.epoch``: the balance holds between equal epochs
     particle_ids: np.ndarray | None = None  # each row's particle identity (uint32), stable across states
+    steps_shortened: int = 0          # steps redone shorter for time_step.max_compression since the start or reset
 
     def wall_wrench(self, earlier):
         """Force (N) and torque (N·m, about the tank-frame origin) the water exerted on the tank
@@ -76,7 +77,7 @@ class Snapshot:
                    solver.kinetic_energy(), worst, mean, solver.last_iterations,
                    solver.last_divergence_iterations, solver.last_compression, solver.last_divergence_error,
                    solver.max_compression(), tuple(solver.momenta()), tuple(solver.external_impulse),
-                   solver.epoch, solver.particle_ids.astype(np.uint32))
+                   solver.epoch, solver.particle_ids.astype(np.uint32), solver.shortened_steps)
 
 
 class Request:

@@ -39,7 +39,7 @@ SCHEMA = {
     "fluid_blocks": list,
     "fluid": {**{name: float for name in FLUID_PARAMETERS}, "gravity": list},
     "terms": {"viscosity": bool, "surface_tension": bool},
-    "time_step": {"mode": str, "dt": float, "cfl_factor": float, "dt_min": float},
+    "time_step": {"mode": str, "dt": float, "cfl_factor": float, "dt_min": float, "max_compression": float},
     "max_particles": int,
     "pressure_solver": str,
     "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int},
@@ -222,6 +222,12 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
         raise SceneError(f"{source}: walls: volume is tabulated for kernel: cubic_spline only")
     if density == "continuity" and solver_name == "dfsph":
         raise SceneError(f"{source}: density: continuity is WCSPH's; DFSPH sums density and solves for it")
+    if not 0.0 <= ts.max_compression < 1.0:
+        raise SceneError(f"{source}: time_step.max_compression must be in [0, 1) (0 = off), "
+                         f"got {ts.max_compression!r}")
+    if ts.max_compression and (solver_name != "dfsph" or ts.mode != "adaptive"):
+        raise SceneError(f"{source}: time_step.max_compression needs pressure_solver: dfsph and "
+                         f"time_step.mode: adaptive (it shortens DFSPH's adaptive steps)")
     df = DfsphSettings(**data.get("dfsph", {}))
     if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
             and df.density_error_target <= df.max_density_error < 1.0
@@ -236,7 +242,8 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
                  tank_size=tank, blocks=tuple(blocks), fluid=fluid,
                  viscosity_enabled=terms.get("viscosity", True),
                  surface_tension_enabled=terms.get("surface_tension", True),
-                 time_step=replace(ts, dt=float(ts.dt), cfl_factor=float(ts.cfl_factor), dt_min=float(ts.dt_min)),
+                 time_step=replace(ts, dt=float(ts.dt), cfl_factor=float(ts.cfl_factor), dt_min=float(ts.dt_min),
+                                   max_compression=float(ts.max_compression)),
                  max_particles=max_particles, pressure_solver=solver_name,
                  pcisph=replace(pc, density_error_target=float(pc.density_error_target)),
                  density=density, density_reinit_steps=reinit, negative_pressure=negative_pressure,

@@ -138,6 +138,28 @@ def test_over_relaxed_density_solve_takes_fewer_iterations_at_rest():
         assert largest < 0.01 and mean < 0.001 and gain <= 1e-3 * abs(start)  # issue 10: 1 %
 
 
+def test_no_step_of_the_collapse_leaves_more_than_the_compression_limit():
+    """``time_step.max_compression`` (1 % in the water scenes, issue 10's bound on every step)
+    in the 3D water dam break's first second, when the column collapses and hits the far
+    wall: no step keeps a particle more compressed than 1 %, the steps that would have are
+    redone shorter, and the energy never rises above its start. Without it the same second
+    leaves steps above 1 % (measured 2026-12-17: 35–46 of ~480, largest 2.3–3.2 %; with it
+    none, 0.998 % largest, and 2036 steps over 10 s against 1845, 52 of them redone)."""
+    worst = {}
+    for limit in (0.01, 0.0):
+        s = load_solver("dam_break_3d_water", {"time_step": {"max_compression": limit}})
+        mass, g = s.fluid.particle_mass, -s.fluid.gravity[2]
+        start = metrics.mechanical_energy(s.positions, s.velocities, mass, g)
+        largest = 0.0
+        while s.time < 1.0 - 1e-9:
+            s.step()
+            largest = max(largest, s.max_compression())
+            assert metrics.mechanical_energy(s.positions, s.velocities, mass, g) <= start * (1 + 1e-3)
+        worst[limit] = (largest, s.shortened_steps, s.retries)
+    assert worst[0.01][0] <= 0.01 and worst[0.01][1] > 0 and worst[0.01][2] == 0
+    assert worst[0.0][0] > 0.01 and worst[0.0][1] == 0
+
+
 def test_water_at_rest_settles(water_at_rest):
     """XSPH (``dfsph.xsph``) damps the particle-scale motion the physical viscosity cannot
     reach at this resolution. Measured after 3 s (2026-12-15): kinetic energy 0.0006 J,
@@ -176,27 +198,27 @@ def test_dam_break_as_water_stays_incompressible():
         s.advance(0.02)
         worst = max(worst, float((s.densities / s.fluid.rest_density - 1.0).max()))
         assert np.isfinite(s.positions).all() and inside_tank(s)
-    # measured 2026-12-15: 2.6 % (when the front hits the far wall at 0.48 s); 0.9–2.6 % for
-    # XSPH ε from 0 to 0.05 with no trend, the splash taking another path each time
-    # (WCSPH k = 3 in the thesis twin: ~100 %)
-    assert worst < 0.03
+    # measured 2026-12-15, before time_step.max_compression: 2.6 % (when the front hits the
+    # far wall at 0.48 s), 0.9–2.6 % for XSPH ε from 0 to 0.05 (WCSPH k = 3 in the thesis
+    # twin: ~100 %); now no kept step may leave more than the scene's 1 %
+    assert worst <= s.scene.time_step.max_compression == 0.01
     assert s.last_iterations <= s.scene.dfsph.max_iterations
 
 
-@pytest.mark.parametrize("name, overrides, duration, most_compression", [
-    ("dam_break_3d_water", {}, 2.0, 0.1),
-    ("dam_break_3d_water", {"fluid": {"viscosity": 0.0, "surface_tension": 0.0}}, 2.0, 0.1),
-    ("drop_3d_water", {}, 1.0, 0.05), ("slosh_2d_water", {}, 1.0, 0.05),
-    ("dam_break_mm_2d_water", {}, 1.0, 0.05), ("dam_break_mm_3d_water", {}, 1.0, 0.05)])
-def test_water_scenes_run_as_water(name, overrides, duration, most_compression):
+@pytest.mark.parametrize("name, overrides, duration", [
+    ("dam_break_3d_water", {}, 2.0),
+    ("dam_break_3d_water", {"fluid": {"viscosity": 0.0, "surface_tension": 0.0}}, 2.0),
+    ("drop_3d_water", {}, 1.0), ("slosh_2d_water", {}, 1.0),
+    ("dam_break_mm_2d_water", {}, 1.0), ("dam_break_mm_3d_water", {}, 1.0)])
+def test_water_scenes_run_as_water(name, overrides, duration):
     """The water scenes unforced in the node's 1/60 s periods (the 3D dam break, the water
     default-to-be, also with μ = σ = 0): no step redone, nothing non-finite or out of the
-    tank, kinetic + potential energy never above its start (the issue allows 1 %),
-    compression a few per cent at most. Measured 2026-12-15: the 3D dam break's energy
-    never above its start over 10 s in either setting, largest compression at period ends
-    over 2 s 2.8 % (3.8 % with μ = σ = 0; 5.2 % in a fresh clone, whose freshly compiled
-    solver takes another of the splash's paths; 7.0 % over every step of 6 s, README), the
-    twins' 2.4 % (drop), 1.3 % (sloshing), 1.8 % and 3.0 % (Martin & Moyce 2D, 3D)."""
+    tank, kinetic + potential energy never above its start (the issue allows 1 %), and no
+    period ending more compressed than the scenes' ``time_step.max_compression``, 1 %.
+    Measured 2026-12-15, before that limit: largest compression at period ends over 2 s
+    2.8 % in the 3D dam break (3.8 % with μ = σ = 0; 5.2 % in a fresh clone, whose freshly
+    compiled solver takes another of the splash's paths), the twins' 2.4 % (drop), 1.3 %
+    (sloshing), 1.8 % and 3.0 % (Martin & Moyce 2D, 3D)."""
     s = load_solver(name, overrides)
     g, m = -s.fluid.gravity[2], s.fluid.particle_mass
     start = metrics.mechanical_energy(s.positions, s.velocities, m, g)
@@ -207,7 +229,7 @@ def test_water_scenes_run_as_water(name, overrides, duration, most_compression):
         assert np.isfinite(s.positions).all() and inside_tank(s)
         assert metrics.mechanical_energy(s.positions, s.velocities, m, g) <= start * (1 + 1e-3)
     assert s.retries == 0
-    assert worst < most_compression
+    assert worst <= s.scene.time_step.max_compression == 0.01
 
 
 @pytest.mark.parametrize("period", [1 / 60, 0.013])
@@ -236,10 +258,18 @@ def test_periods_land_without_a_sliver_of_a_step(period):
     ({"walls": "soft"}, "walls must be one of"),
     ({"dfsph": {"xsph": 1.5}}, "0 ≤ xsph < 1"),
     ({"dfsph": {"relaxation": 2.0}}, "0 < relaxation < 2"),
-    ({"dfsph": {"relaxation": 0.0}}, "0 < relaxation < 2")])
+    ({"dfsph": {"relaxation": 0.0}}, "0 < relaxation < 2"),
+    ({"time_step": {"max_compression": 1.0}}, "max_compression must be in"),
+    ({"time_step": {"max_compression": -0.01}}, "max_compression must be in"),
+    ({"time_step": {"mode": "fixed"}}, "max_compression needs")])
 def test_invalid_combinations_are_scene_errors(overrides, words):
     with pytest.raises(SceneError, match=words):
         load_scene("dam_break_2d_water", overrides)
+
+
+def test_max_compression_is_refused_where_no_step_is_shortened_for_it():
+    with pytest.raises(SceneError, match="max_compression needs pressure_solver: dfsph"):
+        load_scene("dam_break_2d", {"time_step": {"max_compression": 0.01}})
 
 
 def test_live_switch_to_a_solver_the_kernel_cannot_run_is_refused():

@@ -18,7 +18,7 @@ class SlowSolver:
         real = load_solver("dam_break_2d")  # what a snapshot reads besides the arrays
         self.fluid, self.pressure_solver = real.fluid, real.pressure_solver
         self.cost, self.time, self.steps, self.n = cost, 0.0, 0, 1
-        self.last_dt, self.retries, self.dt_floor_hits = 0.0, 0, 0
+        self.last_dt, self.retries, self.dt_floor_hits, self.shortened_steps = 0.0, 0, 0, 0
         self.last_iterations = self.last_divergence_iterations = 0
         self.last_compression = self.last_divergence_error = 0.0
         self.positions = self.velocities = np.zeros((1, 3))

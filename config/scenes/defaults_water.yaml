@@ -13,6 +13,7 @@ fluid:
 time_step:
   dt: 0.008334              # s: the largest step, just over 1/120 s so that a 60 Hz period takes two
   cfl_factor: 0.3           # λ: DFSPH's Δt is λ d/|v|max below dt (0.4 let the dam break reach 7 % compression)
+  max_compression: 0.01     # a step leaving any particle more than 1 % compressed is redone shorter
 dfsph:
   density_error_target: 0.0005   # mean predicted compression, 0.05 %
   divergence_error_target: 0.001 # mean Dρ/Dt Δt/ρ₀, 0.1 % (Bender & Koschier 2017)

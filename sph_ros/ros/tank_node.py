@@ -594,7 +594,7 @@ class TankNode(Node):
                   "density_solve_error": snap.density_solve_error, "divergence_error": snap.divergence_error,
                   "viscosity": snap.fluid.viscosity,
                   "surface_tension": snap.fluid.surface_tension, "stiffness": snap.fluid.stiffness,
-                  "steps_redone": snap.steps_redone,
+                  "steps_redone": snap.steps_redone, "steps_shortened": snap.steps_shortened,
                   "dt_min_hits": snap.dt_min_hits, "recorder_dropped": self.recorder.dropped}
         if self.surface is not None:
             values.update(self.surface.figures())

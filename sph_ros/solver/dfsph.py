@@ -257,11 +257,14 @@ def _solve(s, dt, kappa_sum, divergence):
     """One of the two solves on s._velocity (v*); returns (iterations, final mean error).
     Warm start: half of the last step's Σκ is applied first and the sum grows from it; the
     iterations only add pressure (κ ≥ 0), so the half keeps a pressure no longer needed
-    from lingering (with all of it, an expanding fluid kept being pushed apart). κ is
-    carried as the velocity change it makes: κ Δt² (density solve, κ ∝ 1/Δt²) and κᵛ Δt
-    (divergence solve, κᵛ ∝ 1/Δt), so it rescales to this Δt: a short step (``advance``
-    lands on the period with one) otherwise handed its 1/Δt² pressure to the next full
-    step, which threw particles at the dam-break front to 57 m/s."""
+    from lingering (with all of it, an expanding fluid kept being pushed apart). Into a
+    longer step κ is carried as the velocity change it makes, κ Δt² (density solve,
+    κ ∝ 1/Δt²) and κᵛ Δt (divergence solve, κᵛ ∝ 1/Δt): a short step (``advance`` lands on
+    the period with one) otherwise handed its 1/Δt² pressure to the next full step, which
+    threw particles at the dam-break front to 57 m/s. Into a shorter step κ is carried as
+    it is, a pressure: scaled up by the same rule, it made a step shortened to a third
+    (``time_step.max_compression``) push the 2D water sloshing from 2 % below its starting
+    energy to 0.8 % above it within 3 ms."""
     n, fl, settings = s.n, s.fluid, s.scene.dfsph
     target = settings.divergence_error_target if divergence else settings.density_error_target
     largest_allowed = math.inf if divergence else settings.max_density_error
@@ -272,7 +275,7 @@ def _solve(s, dt, kappa_sum, divergence):
     kick_walls = s._predicted_wall_gradient if predict else s._wall_gradient
     kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
     ratio = s._kappa_ratio
-    kappa_sum[:n] *= WARM_START * (s._kappa_dt / dt) ** (1 if divergence else 2)
+    kappa_sum[:n] *= WARM_START * min(1.0, s._kappa_dt / dt) ** (1 if divergence else 2)
     np.divide(kappa_sum[:n], s._density[:n], out=ratio[:n])
     pressure_kick(s._velocity, ratio, n, *lists, s._wall_gradient, fl.rest_density, dt)
     _, tank, dim, table, inv_step, edges, corners = s.wall_args()

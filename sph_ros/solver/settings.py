@@ -13,12 +13,16 @@ from .parameters import FluidParameters
 @dataclass(frozen=True)
 class TimeStepSettings:
     """``mode`` "fixed" steps by ``dt`` (s) exactly; "adaptive" takes the largest step the
-    explicit limits allow, scaled by ``cfl_factor`` λ, clipped to [``dt_min``, ``dt``]."""
+    explicit limits allow, scaled by ``cfl_factor`` λ, clipped to [``dt_min``, ``dt``].
+    ``max_compression`` (DFSPH, adaptive; 0 = off) is the largest max ρ/ρ₀ − 1 a step may
+    leave at its new positions: a step that leaves more is redone with a shorter Δt, and
+    the steps after it are shortened while they come close (``Solver.step``)."""
 
     mode: str = "adaptive"
     dt: float = 0.01
     cfl_factor: float = 0.4
     dt_min: float = 1.0e-6
+    max_compression: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,9 @@ scene's pressure solver step (``wcsph.step``: model.md 4.3 with leap-frog
 5.1–5.3, or ``pcisph.step``); check the state. A state that is non-finite, or
 finite but no longer a fluid (``MAX_TRAVEL``, ``MAX_DENSITY_RATIO``), is never
 kept: the step is undone and redone with Δt/4, and after ``MAX_RETRIES`` such
-tries ``SimulationDiverged`` is raised.
+tries ``SimulationDiverged`` is raised. Where the scene sets ``time_step.max_compression``
+(DFSPH), a step that leaves a particle more compressed than that is redone shorter too,
+and the Δt after it is scaled to aim below the limit (``_shorter_for_compression``).
 """
 from __future__ import annotations
 
@@ -61,6 +63,14 @@ REINIT_FULL = 0.97  # a kernel sum this close to ρ₀ marks a full neighbourhoo
 # from the restored positions, ``sort_and_density``; DFSPH's warm starts, which a failed try
 # has added to)
 STATE = ("position", "velocity", "accel")
+# ``time_step.max_compression``: the compression a step leaves grows about in proportion to
+# Δt (3D water dam break, 2 s: 3.0 % largest at λ = 0.3, 1.2–1.9 % at λ = 0.15), so Δt is
+# scaled by COMPRESSION_AIM × limit / compression after each step, by no less than
+# DT_SCALE_SHRINK and no more than DT_SCALE_GROWTH a step, and never above the CFL's Δt
+COMPRESSION_AIM = 0.75
+DT_SCALE_SHRINK = 0.5
+DT_SCALE_GROWTH = 1.1
+DT_SCALE_MIN = 0.05
 GROWTH = 1.5  # capacity grows by this factor, so droplets cost amortised O(1) per particle
 
 
@@ -260,6 +270,8 @@ class Solver:
         self.steps = 0
         self.retries = 0          # steps redone with a smaller Δt after a non-finite state
         self.dt_floor_hits = 0    # adaptive steps that wanted less than dt_min
+        self.shortened_steps = 0  # steps redone shorter for leaving more than time_step.max_compression
+        self._dt_scale = 1.0      # of the CFL's Δt, set by the compression a step leaves
         self.last_iterations = 0  # PCISPH corrections or DFSPH density-solve iterations in the last step
         self.last_compression = 0.0  # PCISPH: largest predicted ρ*/ρ₀ − 1; DFSPH: mean predicted compression
         self.last_divergence_iterations = 0   # DFSPH: divergence-solve iterations in the last step
@@ -767,7 +779,7 @@ class Solver:
         ts = self.scene.time_step
         if ts.mode == "fixed":
             return ts.dt
-        dt = min(ts.dt, self.stable_time_step())
+        dt = min(ts.dt, self.stable_time_step() * self._dt_scale)
         if dt < ts.dt_min:
             self.dt_floor_hits += 1
             return ts.dt_min
@@ -798,9 +810,11 @@ class Solver:
         # the step's two ends, which differ only while the load changes); a retry starts there too
         external = np.array(forces.external_wrench(self._position, self._velocity, self.fluid.particle_mass,
                                                    n, self.forcing_vector()))
-        for attempt in range(MAX_RETRIES + 1):
+        retries = shortened = 0
+        while True:
             failure = self._try_step(dt)
-            if failure is None:
+            shorter = self._shorter_for_compression(dt, shortened) if failure is None else None
+            if failure is None and shorter is None:
                 self.external_impulse += dt * external
                 self.time += dt
                 self.steps += 1
@@ -814,13 +828,37 @@ class Solver:
             # rows again (continuity density and PCISPH read them); an evolved ρ is kept as
             # restored, a summed one comes out as it was
             self.sort_and_density(0.0)
-            self.retries += 1
+            if failure is None:
+                shortened += 1
+                self.shortened_steps += 1
+                dt = shorter
+                continue
+            retries += 1
+            self.retries += 1  # counted as before: each failed try, the last one included
+            if retries > MAX_RETRIES:
+                break
             dt /= 4.0
         self.evaluate(0.0)
         raise SimulationDiverged(
             f"scene {self.scene.name}: {failure} at t = {self.time:.6g} s even with "
-            f"Δt = {dt * 4:.3g} s after {MAX_RETRIES} retries; the explicit solver cannot integrate "
+            f"Δt = {dt:.3g} s after {MAX_RETRIES} retries; the explicit solver cannot integrate "
             f"k = {self.fluid.stiffness:g} m²/s², μ = {self.fluid.viscosity:g} Pa·s with these settings")
+
+    def _shorter_for_compression(self, dt, shortened):
+        """After a kept try of Δt = ``dt``: the shorter Δt to redo it with, where the scene's
+        ``time_step.max_compression`` is set and the try left a particle more compressed
+        than that (at most MAX_RETRIES times a step, and never below dt_min), else None.
+        Either way the next steps' Δt scale is moved towards COMPRESSION_AIM × the limit."""
+        ts = self.scene.time_step
+        limit = ts.max_compression
+        if not limit or self.pressure_solver != "dfsph":
+            return None
+        compression = self.max_compression()
+        factor = min(DT_SCALE_GROWTH, max(DT_SCALE_SHRINK, COMPRESSION_AIM * limit / max(compression, 1e-12)))
+        self._dt_scale = min(1.0, max(DT_SCALE_MIN, self._dt_scale * factor))
+        if compression <= limit or shortened == MAX_RETRIES or dt * factor < ts.dt_min:
+            return None
+        return dt * factor
 
     def _try_step(self, dt):
         """One try of a step; the reason it is not kept, or None."""
