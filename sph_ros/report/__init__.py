@@ -29,7 +29,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from ..solver import SimulationDiverged
+from ..solver import SimulationDiverged, Solver
 from .cases import CONSERVATIVE_LABEL, OverBudget, dam_break, hydrostatic, pass_costs, sloshing, sweep
 from .render import plots, write_markdown
 from .stability import run_stability, soak_case, stability_cases
@@ -81,6 +81,7 @@ def main(argv=None):
         settings["dam_break_3d"] = [r for r in settings["dam_break_3d"]
                                     if r.label in ("WCSPH k=30 adaptive", f"WCSPH k=30 adaptive {CONSERVATIVE_LABEL}",
                                                    "DFSPH water")]
+    warm_up(settings)
     cases = stability_cases(args.quick)
     progress = Progress(sum(len(v) for v in settings.values()) + len(cases) + 1)
     accuracy = {}
@@ -115,6 +116,31 @@ def main(argv=None):
     write_markdown(report, out)
     print(f"report written to {out / 'report.md'} in {report['wall_s']:.0f} s")
     return 0
+
+
+# the scene each accuracy case runs its settings on
+CASE_SCENES = {"hydrostatic_3d": "hydrostatic_3d", "dam_break_2d": "dam_break_mm_2d",
+               "dam_break_3d": "dam_break_mm_3d", "sloshing_2d": "slosh_2d"}
+
+
+def warm_up(settings):
+    """Two steps of each kind of solver the sweep runs (kernel, pressure solver, density,
+    walls, dim), before anything is timed: Numba compiles on a first step, so that none of
+    the rows' costs includes compilation (after an emptied cache the first DFSPH row read
+    29 s of wall time per simulated second, about 100 s of it compiling)."""
+    seen = set()
+    for case, items in settings.items():
+        for setting in items:
+            scene = setting.scene(CASE_SCENES[case])
+            kind = (scene.kernel, scene.pressure_solver, scene.density, scene.walls, scene.dim)
+            if kind not in seen:
+                seen.add(kind)
+                solver = Solver(scene)
+                try:
+                    solver.step()
+                    solver.step()
+                except SimulationDiverged:  # its row says so; the loops are compiled either way
+                    pass
 
 
 def soak(duration, budget_s, out):
