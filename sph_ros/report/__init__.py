@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from ..solver import SimulationDiverged, Solver
-from .cases import CONSERVATIVE_LABEL, OverBudget, dam_break, hydrostatic, pass_costs, sloshing, sweep
+from .cases import CASE_SCENES, CONSERVATIVE_LABEL, OverBudget, dam_break, hydrostatic, pass_costs, sloshing, sweep
 from .render import plots, write_markdown
 from .stability import run_stability, soak_case, stability_cases
 
@@ -95,8 +95,7 @@ def main(argv=None):
                 elif case == "sloshing_2d":
                     r = sloshing(setting, args.quick, budget_s)
                 else:
-                    scene = "dam_break_mm_2d" if case == "dam_break_2d" else "dam_break_mm_3d"
-                    r = dam_break(setting, args.quick, scene, out, budget_s)
+                    r = dam_break(setting, args.quick, CASE_SCENES[case], out, budget_s)
             except (SimulationDiverged, OverBudget) as exc:
                 r = {"error": math.nan, "cost_s_per_sim_s": math.nan, "particles": 0, "why": str(exc)[:160]}
             rows.append({"setting": setting.label, "resolution": setting.resolution, **r})
@@ -116,11 +115,6 @@ def main(argv=None):
     write_markdown(report, out)
     print(f"report written to {out / 'report.md'} in {report['wall_s']:.0f} s")
     return 0
-
-
-# the scene each accuracy case runs its settings on
-CASE_SCENES = {"hydrostatic_3d": "hydrostatic_3d", "dam_break_2d": "dam_break_mm_2d",
-               "dam_break_3d": "dam_break_mm_3d", "sloshing_2d": "slosh_2d"}
 
 
 def warm_up(settings):

@@ -117,8 +117,13 @@ def run_for(solver, until, sample_every, sample, budget_s):
 
 
 # ------------------------------------------------------------------- cases
+# the scene each accuracy case runs its settings on
+CASE_SCENES = {"hydrostatic_3d": "hydrostatic_3d", "dam_break_2d": "dam_break_mm_2d",
+               "dam_break_3d": "dam_break_mm_3d", "sloshing_2d": "slosh_2d"}
+
+
 def hydrostatic(setting, quick, budget_s):
-    s = Solver(setting.scene("hydrostatic_3d"))
+    s = Solver(setting.scene(CASE_SCENES["hydrostatic_3d"]))
     settle = 1.5 if quick else 4.0
     wall = run_for(s, settle, 0.5, lambda _: None, budget_s)
     worst, mean, bottom = metrics.hydrostatic_profile(s.positions, s.pressures, s.scene.tank_size,
@@ -173,7 +178,7 @@ SLOSH_PUSH = (0.5, 0.3)    # m/s² for s: small, so that the wave stays near lin
 def sloshing(setting, quick, budget_s):
     """Settle the layer at rest, push it sideways briefly, then time the free oscillation of
     the centre of mass, whose slowest component is the first standing-wave mode."""
-    s = Solver(setting.scene("slosh_2d"))
+    s = Solver(setting.scene(CASE_SCENES["sloshing_2d"]))
     times, interval = SLOSH_SETTLE
     wall = 0.0
     for _ in range(times):
