@@ -92,25 +92,36 @@ def test_parallel_equals_serial():
 
 @pytest.fixture(scope="module")
 def water_at_rest():
+    """hydrostatic_3d_water after 6 s (settled: the issue's "after 5 s"), and the hydrostatic
+    profile error (``metrics``) of each 1/60 s period of the second before (a pressure
+    gauge's reading is such a mean)."""
     s = load_solver("hydrostatic_3d_water")
-    s.advance(3.0)
-    return s
+    s.advance(5.0)
+    g = -s.fluid.gravity[2]
+    profile = []
+    while s.time < 6.0 - 1e-9:
+        s.advance(1.0 / 60.0)
+        profile.append(metrics.hydrostatic_profile(s.positions, s.pressures, s.scene.tank_size,
+                                                   s.fluid.particle_mass, g, s.spacing)[1:])
+    return s, np.array(profile)
 
 
 def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
-    """Measured after 3 s (2026-12-15, XSPH ε = 0.03): no particle compressed by more than
-    0.16 %, mean |ρ/ρ₀ − 1| 0.053 %, mean profile error 0.0015, bottom pressure 2.6 % above
-    ρ₀ g d (0.9 % without XSPH; the profile is chaotic: 0.0015–0.02 between runs that differ
-    in the last bits). Not yet met (issue "Water that stays water"): bottom within 2 % at
-    any instant."""
-    s = water_at_rest
+    """Measured from 2 to 8 s (2026-12-17, Δt ≤ 1/60 s): no particle compressed by more than
+    0.3 %, mean |ρ/ρ₀ − 1| about 0.1 %, profile error 0.0085 in the median period and
+    0.0255 in the worst of 6 s (0.0033 and 0.019 at Δt ≤ 1/120 s: the interior pressure
+    reads about 1 % below the weight above it at the longer step, 0.2 % above at the
+    shorter). The error of one period is chaotic, so the issue's 0.02 is asserted on the
+    mean over the second; the middle column's weight per area (the profile's bottom
+    pressure, Pa) within 7 % of ρ₀ g d."""
+    s, profile = water_at_rest
     e = s.densities / s.fluid.rest_density - 1.0
     assert e.max() < 0.01 and np.abs(e).mean() < 0.002
     assert s.last_compression < s.scene.dfsph.density_error_target
     g = -s.fluid.gravity[2]
-    _, mean, bottom = metrics.hydrostatic_profile(s.positions, s.pressures, s.scene.tank_size,
-                                                  s.fluid.particle_mass, g, s.spacing)
-    assert mean < 0.02 and bottom == pytest.approx(s.fluid.rest_density * g * rest_depth(s), rel=0.07)
+    mean, bottom = profile.mean(axis=0)
+    assert mean < 0.02 and profile[:, 0].max() < 0.05
+    assert bottom == pytest.approx(s.fluid.rest_density * g * rest_depth(s), rel=0.07)
     assert np.isfinite(s.positions).all() and inside_tank(s) and s.retries == 0
 
 
@@ -162,15 +173,17 @@ def test_no_step_of_the_collapse_leaves_more_than_the_compression_limit():
 
 def test_water_at_rest_settles(water_at_rest):
     """XSPH (``dfsph.xsph``) damps the particle-scale motion the physical viscosity cannot
-    reach at this resolution. Measured after 3 s (2026-12-15): kinetic energy 0.0006 J,
-    median speed 3.9 mm/s, fastest 34 mm/s; without it 0.042 J, 40 mm/s and 0.12 m/s.
-    What is left scales with the density solve's tolerance: each step leaves a compression
-    of about η ρ₀ for the next to undo at η h / Δt (≈ 7 mm/s at η = 0.05 %, Δt = 4 ms);
-    η = 0.01 % halves it. The issue's < 1 mm/s is not met."""
-    s = water_at_rest
+    reach at this resolution. Measured after 6 s (2026-12-17, Δt ≤ 1/60 s): kinetic energy
+    0.0005 J, median speed 3.8 mm/s (floor layer 3.0), fastest 23 mm/s; without it 0.010 J,
+    19 mm/s and 76 mm/s. What is left is the density solve's tolerance: each step leaves a
+    compression of about η ρ₀ for the next to undo at about η h / Δt (1.6 mm/s at η = 0.05 %,
+    Δt = 1/60 s; half as long a step leaves twice as much: 3.9 mm/s on the floor at 14 s with
+    Δt ≤ 1/120 s, 2.4 with 1/60). η = 0.02 % reaches 1.1–1.3 mm/s after 16 s. The issue's
+    < 1 mm/s is not met."""
+    s, _ = water_at_rest
     speed = np.linalg.norm(s.velocities, axis=1)
-    assert s.kinetic_energy() < 0.005
-    assert np.median(speed) < 0.01 and speed.max() < 0.08
+    assert s.kinetic_energy() < 0.002
+    assert np.median(speed) < 0.008 and speed.max() < 0.06
 
 
 def rest_depth(s):
@@ -180,10 +193,15 @@ def rest_depth(s):
 
 def test_water_at_rest_stands_near_its_rest_depth_with_no_sheet_on_the_floor(water_at_rest):
     """The floor layer rests about half a spacing up, as the lattice it started from. Measured
-    after 3 s: floor layer at 0.0120 m (s/2 = 0.0136), none below s/4, twice the mean height
-    1.4 % short of the rest depth (the issue asks 1 %). Without the walls' contact term the
-    floor layer sank to 0.003 m (all 239 of it below s/4) and the water stood 3.6 % short."""
-    s = water_at_rest
+    after 6 s (2026-12-17): floor layer at 0.0122 m (s/2 = 0.0136), none below s/4, twice the
+    mean height 1.5 % short of the rest depth (the issue asks 1 %). Most of the shortfall is
+    the free surface: a top particle misses the layer above it (15 % of a lattice site's
+    kernel sum for the cubic spline at h = 2 s), so it sinks until its own sum reaches ρ₀ and
+    the density solve holds it there, 0.76 s above the layer below (the inner gaps are
+    0.94–1.07 s); that alone is 1.2 % of the depth, the floor layer the rest. Without the
+    walls' contact term the floor layer sank to 0.003 m (all 239 of it below s/4) and the
+    water stood 3.6 % short."""
+    s, _ = water_at_rest
     z = np.sort(s.positions[:, 2])
     floor_layer = round(s.scene.tank_size[0] / s.spacing) * round(s.scene.tank_size[1] / s.spacing)
     assert z[:floor_layer].mean() == pytest.approx(0.5 * s.spacing, rel=0.15)

@@ -11,7 +11,7 @@ fluid:
   support_radius: 0.0543    # h, m: 2 × 0.02716 (≈ 33 neighbours in 3D)
   viscosity: 0.01           # μ, Pa·s: 10 × water's, the damping this resolution needs to settle
 time_step:
-  dt: 0.008334              # s: the largest step, just over 1/120 s so that a 60 Hz period takes two
+  dt: 0.016668              # s: the largest step, just over 1/60 s so that a 60 Hz period at rest is one step
   cfl_factor: 0.3           # λ: DFSPH's Δt is λ d/|v|max below dt (0.4 let the dam break reach 7 % compression)
   max_compression: 0.01     # a step leaving any particle more than 1 % compressed is redone shorter
 dfsph:
