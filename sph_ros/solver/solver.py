@@ -812,8 +812,8 @@ class Solver:
                                                    n, self.forcing_vector()))
         retries = shortened = 0
         while True:
-            failure = self._try_step(dt)
-            shorter = self._shorter_for_compression(dt, shortened) if failure is None else None
+            failure, compression = self._try_step(dt)
+            shorter = self._shorter_for_compression(dt, compression, shortened) if failure is None else None
             if failure is None and shorter is None:
                 self.external_impulse += dt * external
                 self.time += dt
@@ -844,16 +844,16 @@ class Solver:
             f"Δt = {dt:.3g} s after {MAX_RETRIES} retries; the explicit solver cannot integrate "
             f"k = {self.fluid.stiffness:g} m²/s², μ = {self.fluid.viscosity:g} Pa·s with these settings")
 
-    def _shorter_for_compression(self, dt, shortened):
-        """After a kept try of Δt = ``dt``: the shorter Δt to redo it with, where the scene's
-        ``time_step.max_compression`` is set and the try left a particle more compressed
-        than that (at most MAX_RETRIES times a step, and never below dt_min), else None.
-        Either way the next steps' Δt scale is moved towards COMPRESSION_AIM × the limit."""
+    def _shorter_for_compression(self, dt, compression, shortened):
+        """After a kept try of Δt = ``dt`` that left ``compression`` (max ρ/ρ₀ − 1): the
+        shorter Δt to redo it with, where the scene's ``time_step.max_compression`` is set and
+        the try left a particle more compressed than that (at most MAX_RETRIES times a step,
+        and never below dt_min), else None. Either way the next steps' Δt scale is moved
+        towards COMPRESSION_AIM × the limit."""
         ts = self.scene.time_step
         limit = ts.max_compression
         if not limit or self.pressure_solver != "dfsph":
             return None
-        compression = self.max_compression()
         factor = min(DT_SCALE_GROWTH, max(DT_SCALE_SHRINK, COMPRESSION_AIM * limit / max(compression, 1e-12)))
         self._dt_scale = min(1.0, max(DT_SCALE_MIN, self._dt_scale * factor))
         if compression <= limit or shortened == MAX_RETRIES or dt * factor < ts.dt_min:
@@ -861,19 +861,19 @@ class Solver:
         return dt * factor
 
     def _try_step(self, dt):
-        """One try of a step; the reason it is not kept, or None."""
+        """One try of a step: (the reason it is not kept or None, the max ρ/ρ₀ − 1 it left)."""
         drift_speed = PRESSURE_STEPS[self.pressure_solver](self, dt)
         vmax, _, bad = integration.motion_extremes(self._velocity, self._accel, self.n)
         if bad:
-            return "the state turned non-finite"
+            return "the state turned non-finite", math.nan
         h = self.fluid.support_radius
         vmax = max(vmax, drift_speed)  # a wall may have stopped a particle that crossed the tank
         if vmax * dt > MAX_TRAVEL * h:
-            return f"a particle moved {vmax * dt / h:.3g} support radii in one step (|v| = {vmax:.3g} m/s)"
-        ratio = float(self._density[:self.n].max()) / self.fluid.rest_density if self.n else 0.0
-        if ratio > MAX_DENSITY_RATIO:
-            return f"a density reached {ratio:.3g} ρ₀"
-        return None
+            return f"a particle moved {vmax * dt / h:.3g} support radii in one step (|v| = {vmax:.3g} m/s)", math.nan
+        compression = self.max_compression()
+        if 1.0 + compression > MAX_DENSITY_RATIO:
+            return f"a density reached {1.0 + compression:.3g} ρ₀", compression
+        return None, compression
 
     def advance(self, duration, deadline=None, finish_by=None):
         """Advance by ``duration`` simulated seconds in as many steps as Δt needs, the last two
