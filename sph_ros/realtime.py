@@ -108,7 +108,7 @@ class Request:
 # An advance that cannot finish its period stops at the period's scheduled end, so that the
 # states keep coming once a period while the simulation falls behind; one whose remaining
 # steps end within this many periods past that end finishes instead. The water tank at rest
-# takes two steps of about 7 ms a 1/60 s period and its second often ends a little late:
+# took two steps of about 7 ms a 1/60 s period (at its Δt cap of 1/120 s then) and the second often ended late:
 # cutting it left 10 ms simulated per 16.7 ms (real-time factor 0.58 without ROS). Before, every
 # advance could run 1.25 periods: behind real time (the water dam break's collapse) that gave a
 # state every 1.15–1.2 periods (51–53 states/s at 60 Hz).
