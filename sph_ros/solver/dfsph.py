@@ -41,6 +41,7 @@ from numba import njit, prange
 from . import integration
 from .cubic_spline import cubic, cubic_gradient_factor, cubic_laplacian
 from .forces import FASTMATH, external_acceleration, surface_tension_acceleration
+from .neighbours import list_slots
 from .walls import near_a_wall, wall_density, wall_friction, wall_laplacian
 
 
@@ -58,6 +59,15 @@ def _factor(rho, gx, gy, gz, squares):
     return rho / denominator if denominator > 0.0 else 0.0
 
 
+@njit(inline="always", cache=True)
+def _gradient_slots(pair_gradient, i, stride, neighbour_count):
+    """Particle i's slots of the three rows of ``pair_gradient`` (m ∇W_ij by component: LLVM
+    vectorises the pair loops over 1-D rows, not over a 2-D array)."""
+    return (list_slots(pair_gradient[0], i, stride, neighbour_count),
+            list_slots(pair_gradient[1], i, stride, neighbour_count),
+            list_slots(pair_gradient[2], i, stride, neighbour_count))
+
+
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, mass, sigma, rest_density,
                        walls, tank, dim, table, inv_step, edges, corners, density, alpha, pair_gradient,
@@ -69,8 +79,9 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
     (``pair_gradient``, float32, 1/m² · kg; SPlisHSPlasH precomputes V_j ∇W_ij the same way),
     the walls' F_i and ∇F_i (1/m), and the fluid's Σ m ∇W and Σ |m ∇W|² (α at another wall
     gradient)."""
-    # one 1-D row per component: LLVM vectorises the pair loop's stores into rows, not into
-    # a 2-D array
+    # one 1-D row per component, indexed from the list's first slot: here (a loop that stores)
+    # LLVM vectorises this form and not ``list_slots`` views (782 against 1051 µs, 4536
+    # particles of the water dam break at 0.3 s)
     gradient_x, gradient_y, gradient_z = pair_gradient[0], pair_gradient[1], pair_gradient[2]
     for i in prange(n):
         base = i * stride
@@ -110,16 +121,16 @@ def pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_co
                   rest_density, dt):
     """v_i −= Δt [Σ_j (κ_i/ρ_i + κ_j/ρ_j) m ∇W_ij + (κ_i/ρ_i) ρ₀ ∇F] (a gather: reads
     ``kappa_ratio`` = κ/ρ, divided once per particle rather than once per pair; writes v_i)."""
-    gradient_x, gradient_y, gradient_z = pair_gradient[0], pair_gradient[1], pair_gradient[2]
     for i in prange(n):
-        base = i * stride
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
+        ux, uy, uz = _gradient_slots(pair_gradient, i, stride, neighbour_count)
         ki = kappa_ratio[i]
         ax = ay = az = 0.0
-        for c in range(neighbour_count[i]):
-            k = ki + kappa_ratio[neighbour_list[base + c]]
-            ax += k * gradient_x[base + c]
-            ay += k * gradient_y[base + c]
-            az += k * gradient_z[base + c]
+        for c in range(len(js)):
+            k = ki + kappa_ratio[js[c]]
+            ax += k * ux[c]
+            ay += k * uy[c]
+            az += k * uz[c]
         wall = ki * rest_density
         velocity[i, 0] -= dt * (ax + wall * wall_gradient[i, 0])
         velocity[i, 1] -= dt * (ay + wall * wall_gradient[i, 1])
@@ -152,15 +163,14 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
     at x does not see it (+95 % compression in the 2D dam break)."""
     total = 0.0
     largest = 0.0
-    gradient_x, gradient_y, gradient_z = pair_gradient[0], pair_gradient[1], pair_gradient[2]
     for i in prange(n):
-        base = i * stride
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
+        ux, uy, uz = _gradient_slots(pair_gradient, i, stride, neighbour_count)
         rate = 0.0
-        for c in range(neighbour_count[i]):
-            j = neighbour_list[base + c]
-            rate += ((velocity[i, 0] - velocity[j, 0]) * gradient_x[base + c]
-                     + (velocity[i, 1] - velocity[j, 1]) * gradient_y[base + c]
-                     + (velocity[i, 2] - velocity[j, 2]) * gradient_z[base + c])
+        vx, vy, vz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        for c in range(len(js)):
+            j = js[c]
+            rate += (vx - velocity[j, 0]) * ux[c] + (vy - velocity[j, 1]) * uy[c] + (vz - velocity[j, 2]) * uz[c]
         a = alpha[i]
         if predict:
             for axis in range(3):
@@ -195,11 +205,11 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
     ρ̄_ij = (ρ_i + ρ_j)/2, into ``smoothed`` (the same neighbours, read once)."""
     eps = 0.01 * h * h
     for i in prange(n):
-        base = i * stride
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
         vx = vy = vz = cx = cy = cz = lap = 0.0
         xx = xy = xz = 0.0  # the XSPH sum
-        for c in range(neighbour_count[i]):
-            j = neighbour_list[base + c]
+        for c in range(len(js)):
+            j = js[c]
             dx, dy, dz, r2 = _separation(position, i, j)
             r = math.sqrt(r2)
             volume = mass / density[j]

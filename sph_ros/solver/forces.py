@@ -19,17 +19,18 @@ from numba import njit, prange
 
 from .kernels import (poly6, poly6_gradient_factor, poly6_laplacian, spiky_gradient_factor,
                       viscosity_laplacian)
+from .neighbours import list_slots
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # never 'nnan'/'ninf': NaN must stay detectable
 
 
 @njit(inline="always", cache=True)
-def list_kernel_sum(position, i, neighbour_list, base, count, h2):
-    """Σ_j (h² − r²)³ over the neighbour list of i at ``position``: ρ_i / (m · poly6)."""
+def list_kernel_sum(position, i, js, h2):
+    """Σ_j (h² − r²)³ over i's neighbours ``js`` (``list_slots``) at ``position``: ρ_i / (m · poly6)."""
     xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
     total = 0.0
-    for c in range(count):
-        j = neighbour_list[base + c]
+    for c in range(len(js)):
+        j = js[c]
         dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
         total += poly6(dx * dx + dy * dy + dz * dz, h2, 1.0)
     return total
@@ -51,13 +52,12 @@ def density_pressure(position, n, neighbour_list, stride, neighbour_count, h, ma
     h2 = h * h
     least = mass * poly6(0.0, h2, c_poly6)
     for i in prange(n):
-        base = i * stride
-        count = neighbour_count[i]
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
         if continuity_dt > 0.0:
             density[i] = max(density[i] + continuity_dt * _density_rate(
-                position, drift_velocity, i, neighbour_list, base, count, h, mass, c_spiky), least)
+                position, drift_velocity, i, js, h, mass, c_spiky), least)
         if reinit_density < math.inf:
-            summed = mass * c_poly6 * list_kernel_sum(position, i, neighbour_list, base, count, h2)
+            summed = mass * c_poly6 * list_kernel_sum(position, i, js, h2)
             if summed >= reinit_density:
                 density[i] = summed
         _store_pressure(i, density[i], rest_density, stiffness, pressure_floor, mass, pressure,
@@ -70,17 +70,17 @@ def advance_density(position, velocity, n, neighbour_list, stride, neighbour_cou
     """ρ_i += Δt dρ_i/dt over the current neighbour lists (``wcsph.step``), never below m W(0)."""
     least = mass * poly6(0.0, h * h, c_poly6)
     for i in prange(n):
-        density[i] = max(density[i] + dt * _density_rate(position, velocity, i, neighbour_list, i * stride,
-                                                         neighbour_count[i], h, mass, c_spiky), least)
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
+        density[i] = max(density[i] + dt * _density_rate(position, velocity, i, js, h, mass, c_spiky), least)
 
 
 @njit(inline="always", cache=True)
-def _density_rate(position, velocity, i, neighbour_list, base, count, h, mass, c_spiky):
+def _density_rate(position, velocity, i, js, h, mass, c_spiky):
     """dρ_i/dt = Σ_j m (v_i − v_j)·∇W_spiky, kg/m³/s: with the gradient of the pressure force
     (4.19), whose work then equals the change of elastic energy, so the pair conserves energy."""
     total = 0.0
-    for c in range(count):
-        j = neighbour_list[base + c]
+    for c in range(len(js)):
+        j = js[c]
         dx = position[i, 0] - position[j, 0]
         dy = position[i, 1] - position[j, 1]
         dz = position[i, 2] - position[j, 2]
@@ -221,9 +221,9 @@ def accelerations(position, velocity_est, pressure_term, volume, density, n, nei
     for i in prange(n):
         xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
         s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = 0.0
-        base = i * stride
-        for c in range(neighbour_count[i]):
-            j = neighbour_list[base + c]
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
+        for c in range(len(js)):
+            j = js[c]
             dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
             t = _pair_terms(i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz, velocity_est,
                             pressure_term, volume, h, h2, mass, c_poly6, c_spiky, c_visc, dim,

@@ -159,6 +159,17 @@ def _window_size(cell_start, nx, ny, x0, x1, ylo, yhi, zlo, zhi):
     return m
 
 
+@njit(inline="always", cache=True)
+def list_slots(array, i, stride, neighbour_count):
+    """The slots of particle i's list in ``array`` (the neighbour list, or a per-pair array laid
+    out like it), as a view indexed from 0. The pair loops index these views, not
+    ``array[i * stride + c]``: Numba guards every signed index against wrapping round from the
+    end, and on a computed index the guard kept LLVM from loading the slots as one vector
+    (the DFSPH pressure kick, 4536 particles at rest: 360 µs a pass against 134 with views)."""
+    first = i * stride
+    return array[first:first + neighbour_count[i]]
+
+
 TILE_CHUNKS = 64  # tiles are handed to the threads in this many runs of consecutive tiles
 
 

@@ -20,6 +20,7 @@ from numba import njit, prange
 
 from . import integration
 from .forces import FASTMATH, list_kernel_sum
+from .neighbours import list_slots
 from .kernels import kernel_constants, poly6_gradient_factor, spiky_gradient_factor
 from .lattice import lattice_offsets
 
@@ -98,8 +99,8 @@ def correct_pressure(predicted, n, neighbour_list, stride, neighbour_count, h, m
     pressure force and the predicted compression ρ*/ρ₀ − 1."""
     h2 = h * h
     for i in prange(n):
-        rho = mass * c_poly6 * list_kernel_sum(predicted, i, neighbour_list, i * stride,
-                                               neighbour_count[i], h2)
+        rho = mass * c_poly6 * list_kernel_sum(predicted, i, list_slots(neighbour_list, i, stride, neighbour_count),
+                                               h2)
         error = rho - rest_density
         p = max(0.0, pressure[i] + delta * error)
         pressure[i] = p
