@@ -6,8 +6,6 @@
 Besides the run itself it measures, in the same process and on the same state
 (so the ratios hold on a noisy machine):
 - the thesis's O(n²) all-pairs evaluation against the grid at a small N;
-- the force pass with each optional term switched off, i.e. what a scene saves
-  by not running surface tension or viscosity;
 - with ``--vector-report``, how much of each pair loop's machine code is SIMD.
 """
 from __future__ import annotations
@@ -48,21 +46,6 @@ def scene_with_particles(scene_name, particles):
     return scene.scaled((particles / n0) ** (1.0 / scene.dim))
 
 
-def force_pass_costs(solver, repeats=5):
-    """Seconds of one force pass with all terms, without surface tension, without viscosity
-    and without both, on the solver's current state (the pass is re-run, state unchanged)."""
-    out = np.empty((solver.capacity, 3))
-
-    def run(visc, st):
-        solver.force_pass(0.0, out, solver.pressure_terms, viscosity=visc, surface_tension=st)
-    costs = {}
-    for label, visc, st in (("all_terms", True, True), ("no_surface_tension", True, False),
-                            ("no_viscosity", False, True), ("pressure_only", False, False)):
-        run(visc, st)
-        costs[label] = _best_of(lambda: run(visc, st), repeats)
-    return costs
-
-
 def all_pairs_ratio(scene_name, particles=2000, repeats=3):
     """Particle evaluations per second of the grid and of the thesis's all-pairs loops
     (density + forces) on the same state of ``particles`` particles."""
@@ -79,10 +62,10 @@ def all_pairs_ratio(scene_name, particles=2000, repeats=3):
                                           density, pressure, pressure_term, volume)
         forces.all_pairs_accelerations(pos, vel, pressure_term, volume, density, n,
                                        fl.support_radius, fl.particle_mass, kc.poly6, kc.spiky,
-                                       kc.viscosity_laplacian, float(solver.dim), fl.viscosity,
-                                       fl.surface_tension, fl.surface_threshold,
-                                       solver.uses_viscosity, solver.uses_surface_tension,
-                                       solver.forcing_vector(), accel)
+                                       kc.viscosity_laplacian, float(solver.dim),
+                                       fl.viscosity if solver.uses_viscosity else 0.0,
+                                       fl.surface_tension if solver.uses_surface_tension else 0.0,
+                                       fl.surface_threshold, solver.forcing_vector(), accel)
     all_pairs()
     t_all = _best_of(all_pairs, repeats)
     t_grid = _best_of(lambda: solver.evaluate(0.0), repeats)
@@ -207,7 +190,6 @@ def main(argv=None):
         # PCISPH corrections or DFSPH density-solve iterations, and DFSPH divergence-solve ones
         "pressure_iterations_per_step": iterations / args.steps,
         "divergence_iterations_per_step": divergence_iterations / args.steps,
-        "force_pass_ms_by_terms": {k: 1e3 * v for k, v in force_pass_costs(solver).items()},
         # the thesis's all-pairs loops are model.md's kernels: a like-for-like check only there
         "thesis_all_pairs": (all_pairs_ratio(args.scene, args.all_pairs_particles)
                              if solver.scene.kernel == "mueller2003" and args.all_pairs_particles else None),

@@ -13,7 +13,6 @@ import numpy as np
 import yaml
 
 from .. import metrics
-from ..bench import force_pass_costs
 from ..scene import load_scene, scene_directory
 from ..solver import Solver
 
@@ -207,7 +206,7 @@ def slug(text):
 
 
 def pass_costs(quick):
-    """Per scene: milliseconds per step of each pass, and the force pass with terms switched off."""
+    """Per scene: milliseconds per step of each pass."""
     out = {}
     for name in ("dam_break_3d", "dam_break_2d", "hydrostatic_3d", "drop_3d"):
         s = Solver(load_scene(name))
@@ -219,6 +218,5 @@ def pass_costs(quick):
         steps = max(s.steps - steps0, 1)
         out[name] = {"particles": s.n, "dim": s.dim, "uses_viscosity": s.uses_viscosity,
                      "uses_surface_tension": s.uses_surface_tension,
-                     "pass_ms_per_step": {k: 1e3 * v / steps for k, v in s.pass_seconds.items()},
-                     "force_pass_ms": {k: 1e3 * v for k, v in force_pass_costs(s, 5 if quick else 15).items()}}
+                     "pass_ms_per_step": {k: 1e3 * v / steps for k, v in s.pass_seconds.items()}}
     return out

@@ -138,16 +138,15 @@ def write_markdown(report, out):
               "the sloshing layer, settling from rest, blows up from the floor; a smaller Δt does not "
               "help. Use it for short transients only.", "",
               "## Cost of each pass, per scene", "",
-              "| scene | particles | viscosity | surface tension | sort | density | forces | integrate | "
-              "force pass: all / no σ / no μ / pressure only (ms) |", "|---|---|---|---|---|---|---|---|---|"]
+              "| scene | particles | viscosity | surface tension | sort | density | forces | integrate |",
+              "|---|---|---|---|---|---|---|---|"]
     for name, c in report["pass_costs"].items():
-        p, f = c["pass_ms_per_step"], c["force_pass_ms"]
+        p = c["pass_ms_per_step"]
         lines.append(f"| {name} ({c['dim']}D) | {c['particles']} | {c['uses_viscosity']} | "
                      f"{c['uses_surface_tension']} | {p['sort']:.2f} | {p['density']:.2f} | {p['forces']:.2f} | "
-                     f"{p['integrate']:.2f} | "
-                     f"{f['all_terms']:.2f} / {f['no_surface_tension']:.2f} / {f['no_viscosity']:.2f} / "
-                     f"{f['pressure_only']:.2f} |")
-    lines += ["", "A scene with a term disabled runs the force pass in the column without it: the pass skips "
-                  "the term's arithmetic entirely (hydrostatic_3d disables surface tension).", "",
+                     f"{p['integrate']:.2f} |")
+    lines += ["", "The force pass takes the sums of every term and applies those the scene enables: a test "
+                  "per term inside the pair loop kept it scalar, and cost more than the sums it skipped "
+                  "(``forces._pair_terms``).", "",
               "Plots: " + ", ".join(f"![{p}]({p})" for p in report["plots"]), ""]
     (out / "report.md").write_text("\n".join(lines))

@@ -46,13 +46,6 @@ from .walls import near_a_wall, wall_density, wall_friction, wall_laplacian
 
 
 @njit(inline="always", cache=True)
-def _separation(position, i, j):
-    """x_i − x_j and its squared length."""
-    dx, dy, dz = position[i, 0] - position[j, 0], position[i, 1] - position[j, 1], position[i, 2] - position[j, 2]
-    return dx, dy, dz, dx * dx + dy * dy + dz * dz
-
-
-@njit(inline="always", cache=True)
 def _factor(rho, gx, gy, gz, squares):
     """α = ρ / (|Σ m ∇W (+ ρ₀ ∇F)|² + Σ |m ∇W|²), 0 for a lone particle (the sums zero)."""
     denominator = gx * gx + gy * gy + gz * gz + squares
@@ -202,35 +195,40 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
                               forcing, accel, xsph, smoothed):
     """Viscosity (Monaghan/Morris), colour-field surface tension, gravity and forcing, m/s²;
     with ``xsph`` ε > 0 also the XSPH-smoothed velocities v_i + ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij,
-    ρ̄_ij = (ρ_i + ρ_j)/2, into ``smoothed`` (the same neighbours, read once)."""
+    ρ̄_ij = (ρ_i + ρ_j)/2, into ``smoothed`` (the same neighbours, read once).
+
+    The pair loop takes every sum whatever the flags, which select what is applied: with a
+    test per term inside it LLVM left the loop scalar (4536 particles of the water dam break
+    at 0.3 s: 1.89 ms a pass with every term, against 0.84 without the tests; with viscosity
+    and surface tension off 0.83 against 0.80), so a term switched off saved nothing anyway."""
     eps = 0.01 * h * h
     for i in prange(n):
         js = list_slots(neighbour_list, i, stride, neighbour_count)
         vx = vy = vz = cx = cy = cz = lap = 0.0
         xx = xy = xz = 0.0  # the XSPH sum
+        xi, yi, zi = position[i, 0], position[i, 1], position[i, 2]
+        ui, vi, wi = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        rho = density[i]
         for c in range(len(js)):
             j = js[c]
-            dx, dy, dz, r2 = _separation(position, i, j)
+            dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
+            r2 = dx * dx + dy * dy + dz * dz
             r = math.sqrt(r2)
             volume = mass / density[j]
             g = volume * cubic_gradient_factor(r, h, sigma)
-            if xsph > 0.0:  # 2m/(ρ_i + ρ_j): pairwise antisymmetric, so Σ m v is kept
-                w = 2.0 * mass / (density[i] + density[j]) * cubic(r, h, sigma)
-                xx += w * (velocity[j, 0] - velocity[i, 0])
-                xy += w * (velocity[j, 1] - velocity[i, 1])
-                xz += w * (velocity[j, 2] - velocity[i, 2])
-            if use_viscosity:
-                vij = ((velocity[i, 0] - velocity[j, 0]) * dx + (velocity[i, 1] - velocity[j, 1]) * dy
-                       + (velocity[i, 2] - velocity[j, 2]) * dz)
-                w = g * vij / (r2 + eps)
-                vx += w * dx
-                vy += w * dy
-                vz += w * dz
-            if use_surface_tension:
-                cx += g * dx
-                cy += g * dy
-                cz += g * dz
-                lap += volume * cubic_laplacian(r, h, sigma, dim)
+            du, dv, dw = ui - velocity[j, 0], vi - velocity[j, 1], wi - velocity[j, 2]
+            w = 2.0 * mass / (rho + density[j]) * cubic(r, h, sigma)  # XSPH: pairwise antisymmetric, Σ m v kept
+            xx -= w * du
+            xy -= w * dv
+            xz -= w * dw
+            w = g * (du * dx + dv * dy + dw * dz) / (r2 + eps)  # viscosity
+            vx += w * dx
+            vy += w * dy
+            vz += w * dz
+            cx += g * dx  # the colour field's gradient and Laplacian
+            cy += g * dy
+            cz += g * dz
+            lap += volume * cubic_laplacian(r, h, sigma, dim)
         ax, ay, az = external_acceleration(i, position, velocity, forcing)
         at_wall = walls and near_a_wall(position[i], tank, dim, h)
         if use_viscosity:

@@ -101,29 +101,27 @@ def _store_pressure(i, rho, rest_density, stiffness, pressure_floor, mass, press
 
 
 @njit(inline="always", cache=True)
-def _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume,
-                h, h2, mass, c_poly6, c_spiky, c_visc, dim, use_viscosity, use_surface_tension):
+def _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume, h, h2, mass, c_poly6, c_spiky, c_visc,
+                dim):
     """Contributions of neighbour j to particle i (r = x_i − x_j, r² < h²).
 
     Returns (pressure acceleration, Σ (v_j − v_i) m/ρ_j ∇²W_visc, colour gradient
     Σ m/ρ_j ∇W_poly6, colour Laplacian Σ m/ρ_j ∇²W_poly6); the j = i term adds
-    only to the colour Laplacian, which needs it to vanish inside the fluid."""
+    only to the colour Laplacian, which needs it to vanish inside the fluid.
+
+    Every term is taken whether or not the scene applies it (``_acceleration`` applies μ and σ,
+    0 for a term that is off): with a test per term here LLVM left the pair loop scalar
+    (dam_break_3d, 4536 particles at 0.3 s: 1.83 ms a force pass with both terms, against
+    0.95 without the tests; with both off 1.07 against 0.98)."""
     r = math.sqrt(r2)
     # symmetric pressure force (4.19) divided by ρ_i: −Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W_spiky
     g = -mass * (pressure_term[i] + pressure_term[j]) * spiky_gradient_factor(r, h, c_spiky)
-    pax, pay, paz = g * dx, g * dy, g * dz
-    vx = vy = vz = 0.0
-    if use_viscosity:
-        w = volume[j] * viscosity_laplacian(r, h, c_visc)
-        vx = w * (velocity_est[j, 0] - velocity_est[i, 0])
-        vy = w * (velocity_est[j, 1] - velocity_est[i, 1])
-        vz = w * (velocity_est[j, 2] - velocity_est[i, 2])
-    nx = ny = nz = lap = 0.0
-    if use_surface_tension:
-        gc = volume[j] * poly6_gradient_factor(r2, h2, c_poly6)
-        nx, ny, nz = gc * dx, gc * dy, gc * dz
-        lap = volume[j] * poly6_laplacian(r2, h2, c_poly6, dim)
-    return pax, pay, paz, vx, vy, vz, nx, ny, nz, lap
+    w = volume[j] * viscosity_laplacian(r, h, c_visc)
+    gc = volume[j] * poly6_gradient_factor(r2, h2, c_poly6)
+    return (g * dx, g * dy, g * dz,
+            w * (velocity_est[j, 0] - velocity_est[i, 0]), w * (velocity_est[j, 1] - velocity_est[i, 1]),
+            w * (velocity_est[j, 2] - velocity_est[i, 2]),
+            gc * dx, gc * dy, gc * dz, volume[j] * poly6_laplacian(r2, h2, c_poly6, dim))
 
 
 @njit(inline="always", cache=True)
@@ -213,8 +211,7 @@ def _acceleration(i, position, velocity, density, sums, viscosity, surface_tensi
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def accelerations(position, velocity_est, pressure_term, volume, density, n, neighbour_list,
                   stride, neighbour_count, h, mass, c_poly6, c_spiky, c_visc, dim,
-                  viscosity, surface_tension, threshold, use_viscosity, use_surface_tension,
-                  forcing, accel):
+                  viscosity, surface_tension, threshold, forcing, accel):
     """Accelerations of all particles over the neighbour lists (``neighbours.build_lists``);
     ``velocity_est`` holds the velocities at this time (for viscosity). Writes ``accel``."""
     h2 = h * h
@@ -226,8 +223,7 @@ def accelerations(position, velocity_est, pressure_term, volume, density, n, nei
             j = js[c]
             dx, dy, dz = xi - position[j, 0], yi - position[j, 1], zi - position[j, 2]
             t = _pair_terms(i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz, velocity_est,
-                            pressure_term, volume, h, h2, mass, c_poly6, c_spiky, c_visc, dim,
-                            use_viscosity, use_surface_tension)
+                            pressure_term, volume, h, h2, mass, c_poly6, c_spiky, c_visc, dim)
             s0 += t[0]; s1 += t[1]; s2 += t[2]; s3 += t[3]; s4 += t[4]  # noqa: E702
             s5 += t[5]; s6 += t[6]; s7 += t[7]; s8 += t[8]; s9 += t[9]  # noqa: E702
         _acceleration(i, position, velocity_est, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),
@@ -254,7 +250,7 @@ def all_pairs_density_pressure(position, n, h, mass, c_poly6, rest_density, stif
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def all_pairs_accelerations(position, velocity_est, pressure_term, volume, density, n,
                             h, mass, c_poly6, c_spiky, c_visc, dim, viscosity, surface_tension,
-                            threshold, use_viscosity, use_surface_tension, forcing, accel):
+                            threshold, forcing, accel):
     """The thesis's O(n²) force loop, same physics as ``accelerations``."""
     h2 = h * h
     for i in prange(n):
@@ -266,8 +262,7 @@ def all_pairs_accelerations(position, velocity_est, pressure_term, volume, densi
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < h2:
                 t = _pair_terms(i, j, dx, dy, dz, r2, velocity_est, pressure_term, volume,
-                                h, h2, mass, c_poly6, c_spiky, c_visc, dim,
-                                use_viscosity, use_surface_tension)
+                                h, h2, mass, c_poly6, c_spiky, c_visc, dim)
                 s0 += t[0]; s1 += t[1]; s2 += t[2]; s3 += t[3]; s4 += t[4]  # noqa: E702
                 s5 += t[5]; s6 += t[6]; s7 += t[7]; s8 += t[8]; s9 += t[9]  # noqa: E702
         _acceleration(i, position, velocity_est, density, (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9),

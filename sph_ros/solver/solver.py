@@ -405,12 +405,12 @@ class Solver:
 
     @property
     def uses_viscosity(self):
-        """True when the viscous pass runs: enabled by the scene and μ > 0."""
+        """True when viscosity is applied: enabled by the scene and μ > 0."""
         return self.scene.viscosity_enabled and self.fluid.viscosity > 0.0
 
     @property
     def uses_surface_tension(self):
-        """True when the colour-field pass runs: enabled by the scene and σ > 0."""
+        """True when surface tension is applied: enabled by the scene and σ > 0."""
         return self.scene.surface_tension_enabled and self.fluid.surface_tension > 0.0
 
     def kinetic_energy(self):
@@ -736,7 +736,7 @@ class Solver:
                    forcing=True):
         """One force pass (``forces.accelerations``) into ``out`` with the pressure of
         ``pressure_term`` (p/ρ², zeros for none); ``viscosity`` / ``surface_tension`` override
-        whether those terms run (default: the scene's ``uses_*``), ``forcing`` whether gravity
+        whether those terms are applied (default: the scene's ``uses_*``), ``forcing`` whether gravity
         and the user's forces act."""
         t0 = time.perf_counter()
         if self.pressure_solver == "dfsph":  # the cubic spline's non-pressure accelerations
@@ -754,7 +754,6 @@ class Solver:
                              kc.spiky, kc.viscosity_laplacian, float(self.dim),
                              fl.viscosity if use_viscosity else 0.0,
                              fl.surface_tension if use_surface_tension else 0.0, fl.surface_threshold,
-                             use_viscosity, use_surface_tension,
                              self.forcing_vector() if forcing else np.zeros(FORCING_SIZE), out)
         self.pass_seconds["forces"] += time.perf_counter() - t0
 
