@@ -4,7 +4,7 @@
     node_bench --particles 20000 --recorders none mcap-zstd mcap-lz4 mcap-none rerun all
     node_bench --soak 3600 --recorders all --out runs/soak    # memory over an hour of recording
     node_bench --particles 4536 --surface-rates 0 10          # the ~/surface mesh off and on
-
+    node_bench --particles 4536 --settle 30 --seconds 60      # the water at rest, after the collapse
 
 For each size it writes a scene scaled from ``--scene`` to about that many
 particles, starts the installed ``tank`` executable on it, and measures from a
@@ -76,7 +76,7 @@ def recorder_args(name, directory):
     return args, files
 
 
-def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
+def measure(exe, scene_path, seconds, node, extra_args=(), files=(), settle=0.0):
     proc = subprocess.Popen([exe, "--ros-args", "-p", f"scene:={scene_path}", *extra_args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     arrivals, latencies, diags, surfaces = [], [], [], []
@@ -98,6 +98,9 @@ def measure(exe, scene_path, seconds, node, extra_args=(), files=()):
             rclpy.spin_once(node, timeout_sec=0.05)
         if not arrivals:
             raise RuntimeError(f"no cloud from {exe} within 300 s")
+        settled = time.monotonic() + settle
+        while time.monotonic() < settled:
+            rclpy.spin_once(node, timeout_sec=0.05)
         arrivals.clear(), latencies.clear(), diags.clear(), surfaces.clear()
         cpu = psutil.Process(proc.pid)
         cpu.cpu_percent()
@@ -206,6 +209,8 @@ def main(argv=None):
     p.add_argument("--scene", default=DEFAULT_SCENE, help="default: the node's")
     p.add_argument("--particles", type=int, nargs="+", default=[5000, 20000, 50000])
     p.add_argument("--seconds", type=float, default=10.0, help="measuring window per size")
+    p.add_argument("--settle", type=float, default=0.0, metavar="SECONDS",
+                   help="wall seconds from the first cloud to the window (a dam break's collapse left out)")
     p.add_argument("--recorders", nargs="+", default=["none"], choices=sorted(RECORDERS),
                    help="recorder set-ups to compare (each a separate run)")
     p.add_argument("--surface-rates", type=float, nargs="+", metavar="HZ",
@@ -245,7 +250,8 @@ def main(argv=None):
                     if rate is not None:
                         extra += ["-p", f"surface_rate_hz:={rate}"]
                     row = {"scene": args.scene, "target_particles": n, "recorders": name,
-                           "surface_rate_set": rate, **measure(exe, scene_file, args.seconds, node, extra, files)}
+                           "surface_rate_set": rate, "settle_s": args.settle,
+                           **measure(exe, scene_file, args.seconds, node, extra, files, args.settle)}
                     print(json.dumps(row), flush=True)
                     rows.append(row)
     node.destroy_node()
