@@ -274,31 +274,49 @@ def _solve(s, dt, kappa_sum, divergence):
     (``time_step.max_compression``) push the 2D water sloshing from 2 % below its starting
     energy to 0.8 % above it within 3 ms."""
     n, fl, settings = s.n, s.fluid, s.scene.dfsph
-    target = settings.divergence_error_target if divergence else settings.density_error_target
-    largest_allowed = math.inf if divergence else settings.max_density_error
-    least = settings.divergence_min_iterations if divergence else settings.min_iterations
-    relaxation = 1.0 if divergence else settings.relaxation
-    lists = (s._neighbour_list, s._stride, s._neighbour_count, s._pair_gradient)
     predict = not divergence and s.scene.walls == "volume"
-    kick_walls = s._predicted_wall_gradient if predict else s._wall_gradient
-    kappa = s._pressure_term  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
-    ratio = s._kappa_ratio
-    kappa_sum[:n] *= WARM_START * min(1.0, s._kappa_dt / dt) ** (1 if divergence else 2)
-    np.divide(kappa_sum[:n], s._density[:n], out=ratio[:n])
-    pressure_kick(s._velocity, ratio, n, *lists, s._wall_gradient, fl.rest_density, dt)
     _, tank, dim, table, inv_step, edges, corners = s.wall_args()
+    return _iterate(s._position, s._velocity, n, s._neighbour_list, s._stride, s._neighbour_count, s._pair_gradient,
+                    fl.rest_density, s._density, s._alpha, s._wall_gradient, dt, divergence, SURFACE_NEIGHBOURS[s.dim],
+                    predict, s._wall_fraction, s._fluid_gradient, s._gradient_squares, tank, dim, table, inv_step,
+                    fl.support_radius, edges, corners, s._predicted,
+                    s._predicted_wall_gradient if predict else s._wall_gradient,
+                    s._pressure_term,  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
+                    s._kappa_ratio, 1.0 if divergence else settings.relaxation, kappa_sum,
+                    WARM_START * min(1.0, s._kappa_dt / dt) ** (1 if divergence else 2),
+                    settings.divergence_error_target if divergence else settings.density_error_target,
+                    math.inf if divergence else settings.max_density_error,
+                    settings.divergence_min_iterations if divergence else settings.min_iterations,
+                    settings.max_iterations)
+
+
+@njit(cache=True, nogil=True)
+def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
+             alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
+             tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
+             kappa_sum, warm, target, largest_allowed, least, most):
+    """``_solve``'s iterations, compiled: the warm start (``warm`` × Σκ) applied, then
+    ``stiffness`` and ``pressure_kick`` until the mean error is below ``target`` and the
+    largest at most ``largest_allowed`` after at least ``least`` iterations, or ``most``;
+    returns (iterations, mean error). From Python each iteration paid about 30 µs of
+    dispatch for its two passes' 40 arguments (4536 particles: 0.4 ms of a 10 ms step at rest)."""
+    for i in range(n):
+        kappa_sum[i] *= warm
+        kappa_ratio[i] = kappa_sum[i] / density[i]
+    pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, pair_gradient, wall_gradient,
+                  rest_density, dt)
     iteration = 0
     while True:
-        error, largest = stiffness(s._position, s._velocity, n, *lists, fl.rest_density, s._density, s._alpha,
-                                   s._wall_gradient, dt, divergence, SURFACE_NEIGHBOURS[s.dim], predict,
-                                   s._wall_fraction, s._fluid_gradient, s._gradient_squares, tank, dim, table,
-                                   inv_step, fl.support_radius, edges, corners, s._predicted, kick_walls, kappa, ratio,
-                                   relaxation)
-        if (iteration >= least and error < target and largest <= largest_allowed) \
-                or iteration >= settings.max_iterations:
+        error, largest = stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient,
+                                   rest_density, density, alpha, wall_gradient, dt, divergence, surface, predict,
+                                   wall_fraction, fluid_gradient, gradient_squares, tank, dim, table, inv_step, h,
+                                   edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation)
+        if (iteration >= least and error < target and largest <= largest_allowed) or iteration >= most:
             return iteration, error
-        pressure_kick(s._velocity, ratio, n, *lists, kick_walls, fl.rest_density, dt)
-        kappa_sum[:n] += kappa[:n]
+        pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, pair_gradient,
+                      kick_gradient, rest_density, dt)
+        for i in range(n):
+            kappa_sum[i] += kappa[i]
         iteration += 1
 
 
