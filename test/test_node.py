@@ -20,6 +20,7 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
 from sph_ros.ros.messages import decode_cloud  # noqa: E402
+from sph_ros.ros.tank_node import MESHING_SPIN_COUNT, spin_less_while_meshing  # noqa: E402
 
 SCENE = str(ROOT / "test" / "scenes" / "calm_tank.yaml")
 TANK = np.array([0.6, 0.3, 0.4])
@@ -400,3 +401,13 @@ def test_solver_code_runs_on_no_thread_that_outlives_the_start(ros, monkeypatch)
     finally:
         node.destroy_node()
     assert callers == {"sph_ros-warm-up", "sph_ros-solver"}
+
+
+def test_openmp_spins_less_only_while_meshing_and_never_over_the_users_choice():
+    meshing = {}
+    assert spin_less_while_meshing(True, meshing) and meshing == {"GOMP_SPINCOUNT": MESHING_SPIN_COUNT}
+    for chosen in ({"GOMP_SPINCOUNT": "7"}, {"OMP_WAIT_POLICY": "ACTIVE"}):
+        environ = dict(chosen)
+        assert not spin_less_while_meshing(True, environ) and environ == chosen
+    off = {}
+    assert not spin_less_while_meshing(False, off) and off == {}

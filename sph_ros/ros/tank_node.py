@@ -83,6 +83,28 @@ def _float_descriptor(description, low, high, read_only=False):
                                floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
 
 
+# With the surface mesh on, the solver's OpenMP threads spin this many rounds after each
+# parallel region before they sleep, not libgomp's 300 000, which on this host outlast the
+# idle end of a 1/60 s period and left the mesh process (it gets only idle CPU) almost none.
+# node_bench --settle 25 --seconds 30 --surface-rates 10, water at rest (2026-12-17): 1.9 and
+# 4.7 meshes/s at 55.5 and 59.8 clouds/s with 300 000, 6.8 at 58.6 with 50 000, 6.6 and 7.5
+# at 53-55 with 20 000; from the start (the collapse, --seconds 15) 0.37/0.43 of real time
+# with 300 000 against 0.42/0.53. With the surface off the default stays: no gain at rest
+# (59.6-59.9 clouds/s either way without spinning), and the collapse ran 0.52-0.54 at 20 000
+# against 0.58-0.62.
+MESHING_SPIN_COUNT = "50000"
+
+
+def spin_less_while_meshing(meshing, environ=os.environ):
+    """Set GOMP_SPINCOUNT for a node that meshes the surface, unless the user chose how
+    OpenMP waits; read once, when the first parallel region starts libgomp's threads, so
+    this runs before the solver is built. Returns whether it set it."""
+    if not meshing or "GOMP_SPINCOUNT" in environ or "OMP_WAIT_POLICY" in environ:
+        return False
+    environ["GOMP_SPINCOUNT"] = MESHING_SPIN_COUNT
+    return True
+
+
 def ready_solver(scene, stop, prepare=None):
     """A ``Solver`` on ``scene`` with every kernel of its first step compiled (or loaded from
     Numba's cache), then ``prepare(solver)``, all on a thread of its own so that ``stop`` (the
@@ -133,6 +155,7 @@ class TankNode(Node):
         def prepare(solver):
             solver.reset(**fluid)
             solver.set_pressure_solver(pressure_solver)
+        spin_less_while_meshing(self.get_parameter("surface_rate_hz").value > 0 and scene.dim == 3)
         solver = ready_solver(scene, stop, prepare)
         self.get_logger().info(
             f"scene {scene.name}: {solver.n} particles, tank {scene.tank_size} m; "
