@@ -155,7 +155,9 @@ class TankNode(Node):
         def prepare(solver):
             solver.reset(**fluid)
             solver.set_pressure_solver(pressure_solver)
-        spin_less_while_meshing(self.get_parameter("surface_rate_hz").value > 0 and scene.dim == 3)
+        surface_rate = self.get_parameter("surface_rate_hz").value
+        meshing = surface_rate > 0 and scene.dim == 3  # a 2D scene has no surface mesh
+        spin_less_while_meshing(meshing)
         solver = ready_solver(scene, stop, prepare)
         self.get_logger().info(
             f"scene {scene.name}: {solver.n} particles, tank {scene.tank_size} m; "
@@ -216,10 +218,9 @@ class TankNode(Node):
         self.loop.start()
         self._publisher.start()
         self.surface = None
-        rate = self.get_parameter("surface_rate_hz").value
-        if rate > 0 and scene.dim == 3:
-            self.surface = SurfaceThread(self, rate)
-        elif rate > 0:
+        if meshing:
+            self.surface = SurfaceThread(self, surface_rate)
+        elif surface_rate > 0:
             self.get_logger().info("~/surface is off: a 2D scene has no surface mesh")
 
     def _broadcast_tank_frame(self, frame_id):
