@@ -156,8 +156,10 @@ def test_no_step_of_the_collapse_leaves_more_than_the_compression_limit():
     in the 3D water dam break's first second, when the column collapses and hits the far
     wall: no step keeps a particle more compressed than 1 %, the steps that would have are
     redone shorter, and the energy never rises above its start. Without it the same second
-    leaves steps above 1 % (measured 2026-12-17: 35–46 of ~480, largest 2.3–3.2 %; with it
-    none, 0.998 % largest, and 2036 steps over 10 s against 1845, 52 of them redone)."""
+    leaves steps above 1 % (measured 2026-12-17, λ = 0.4: 7 of 363, largest 14 %, where a
+    particle entered a neighbour's support within the step, so that no list held the pair;
+    with it none, in 401 steps, 1 of them redone; at λ = 0.5 the second without it gained
+    3.7 % of its energy, the reason the scenes keep λ = 0.4)."""
     worst = {}
     for limit in (0.01, 0.0):
         s = load_solver("dam_break_3d_water", {"time_step": {"max_compression": limit}})
@@ -169,8 +171,27 @@ def test_no_step_of_the_collapse_leaves_more_than_the_compression_limit():
             largest = max(largest, s.max_compression())
             assert metrics.mechanical_energy(s.positions, s.velocities, mass, g) <= start * (1 + 1e-3)
         worst[limit] = (largest, s.shortened_steps, s.retries)
-    assert worst[0.01][0] <= 0.01 and worst[0.01][1] > 0 and worst[0.01][2] == 0
+    assert worst[0.01][0] <= 0.01 and worst[0.01][2] == 0
     assert worst[0.0][0] > 0.01 and worst[0.0][1] == 0
+
+
+def test_the_density_solve_corrects_what_its_linearisation_misses(monkeypatch):
+    """The density solve's ρ* = ρ + Δt Dρ/Dt is linear in the step; once it has converged, the
+    kernel sum at x + Δt v* is added in (``dfsph.CORRECTIONS``) and the solve goes on. Over the
+    3D water dam break's first second, with no step redone (``time_step.max_compression``
+    off), the share of steps that leave a particle more than 1 % compressed, measured
+    2026-12-17: 116 of 368 with the linear prediction alone, 7 of 363 with the correction
+    (at λ = 0.5: 212 of 284 and 19 of 277)."""
+    over = {}
+    for corrections in (0, dfsph.CORRECTIONS):
+        monkeypatch.setattr(dfsph, "CORRECTIONS", corrections)
+        s = load_solver("dam_break_3d_water", {"time_step": {"max_compression": 0.0}})
+        count = 0
+        while s.time < 1.0 - 1e-9:
+            s.step()
+            count += s.max_compression() > 0.01
+        over[corrections] = count / s.steps
+    assert dfsph.CORRECTIONS >= 1 and over[dfsph.CORRECTIONS] < 0.25 * over[0]
 
 
 def test_water_at_rest_settles(water_at_rest):

@@ -12,7 +12,7 @@ fluid:
   viscosity: 0.01           # μ, Pa·s: 10 × water's, the damping this resolution needs to settle
 time_step:
   dt: 0.016668              # s: the largest step, just over 1/60 s so that a 60 Hz period at rest is one step
-  cfl_factor: 0.3           # λ: DFSPH's Δt is λ d/|v|max below dt (0.4 let the dam break reach 7 % compression)
+  cfl_factor: 0.4           # λ: DFSPH's Δt is λ d/|v|max below dt (0.5 gained energy where max_compression is off)
   max_compression: 0.01     # a step leaving any particle more than 1 % compressed is redone shorter
 dfsph:
   density_error_target: 0.0005   # mean predicted compression, 0.05 %

@@ -8,7 +8,8 @@ One step (the 2015 paper's algorithm 1):
   2. v* = v + Δt a;
   3. constant-density solve on v*: predicted ρ*_i = ρ_i + Δt Σ_j m (v*_i − v*_j)·∇W_ij,
      κ_i = max(ρ*_i − ρ₀, 0) α_i / Δt², v*_i −= Δt Σ_j m (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij,
-     until mean(max(ρ* − ρ₀, 0))/ρ₀ < η (warm-started with the last step's Σκ);
+     until mean(max(ρ* − ρ₀, 0))/ρ₀ < η (warm-started with the last step's Σκ), then once
+     more from ρ* corrected by what the linearisation missed (``CORRECTIONS``);
   4. x += Δt v* (the walls' clamp stays as a last guard);
   5. neighbours, ρ_i = Σ_j m W_ij and α_i = ρ_i / (|Σ_j m ∇W_ij|² + Σ_j |m ∇W_ij|²);
   6. divergence-free solve on v*: the same with κᵛ_i = max(Dρ_i/Dt, 0) α_i / Δt,
@@ -189,6 +190,33 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
+def nonlinear_offset(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, h, mass, sigma,
+                     rest_density, density, wall_fraction, dt, offset):
+    """What the linear prediction misses: the kernel sum at the predicted positions
+    x* = x + Δt v*, Σ_j m W(|x*_i − x*_j|), less the fluid's part of the linear prediction,
+    ρ_i − ρ₀ F_i + Δt Σ_j (v*_i − v*_j)·m ∇W_ij (kg/m³; the walls' part is the same in both:
+    ρ₀ F(x*)). ``density`` holds ρ_i + the last ``offset``; both move to the new offset."""
+    for i in prange(n):
+        js = list_slots(neighbour_list, i, stride, neighbour_count)
+        ux, uy, uz = _gradient_slots(pair_gradient, i, stride, neighbour_count)
+        vx, vy, vz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        xi, yi, zi = position[i, 0] + dt * vx, position[i, 1] + dt * vy, position[i, 2] + dt * vz
+        summed = rate = 0.0
+        for c in range(len(js)):
+            j = js[c]
+            wx, wy, wz = velocity[j, 0], velocity[j, 1], velocity[j, 2]
+            dx = xi - (position[j, 0] + dt * wx)
+            dy = yi - (position[j, 1] + dt * wy)
+            dz = zi - (position[j, 2] + dt * wz)
+            summed += cubic(math.sqrt(dx * dx + dy * dy + dz * dz), h, sigma)
+            rate += (vx - wx) * ux[c] + (vy - wy) * uy[c] + (vz - wz) * uz[c]
+        linear = density[i] - offset[i] - rest_density * wall_fraction[i] + dt * rate
+        new = mass * summed - linear
+        density[i] += new - offset[i]
+        offset[i] = new
+
+
+@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def nonpressure_accelerations(position, velocity, density, n, neighbour_list, stride, neighbour_count, h, mass,
                               sigma, kinematic_viscosity, surface_tension, threshold, use_viscosity,
                               use_surface_tension, walls, tank, dim, table, inv_step, edges, corners, wall_gradient,
@@ -258,6 +286,17 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
             smoothed[i, 2] = velocity[i, 2] + xsph * xz
 
 
+# The density solve predicts ρ* linearly, ρ + Δt Dρ/Dt, and over the 3D water dam break's
+# collapse the kernel sum at x + Δt v* came out up to 4.5 % above it (λ = 0.5; what a step
+# then left was ρ/ρ₀ − 1 above the 1 % allowed, and ``time_step.max_compression`` redid 43 of
+# 1025 steps in 2 s at λ = 0.3). So once the linear solve has converged, what it missed,
+# ``nonlinear_offset``, is added to ρ_i and the solve goes on from there, CORRECTIONS times a
+# step (one left 2–6 steps in 2 s to redo at λ = 0.3–0.5). The offset stayed below
+# NONLINEAR_BOUND (Δt |v|max / h)² (measured up to 1.46 ×, 0–12 s of that dam break): it is not
+# computed where that bound is under NONLINEAR_SKIP × the largest compression allowed (at rest).
+CORRECTIONS = 1
+NONLINEAR_BOUND = 2.0
+NONLINEAR_SKIP = 0.25
 WARM_START = 0.5  # share of the last step's Σκ a solve starts from (as SPlisHSPlasH's DFSPH)
 
 
@@ -287,17 +326,20 @@ def _solve(s, dt, kappa_sum, divergence):
                     settings.divergence_error_target if divergence else settings.density_error_target,
                     math.inf if divergence else settings.max_density_error,
                     settings.divergence_min_iterations if divergence else settings.min_iterations,
-                    settings.max_iterations)
+                    settings.max_iterations, 0 if divergence else CORRECTIONS, fl.particle_mass, s.kernel_sigma,
+                    s._scratch1)
 
 
 @njit(cache=True, nogil=True)
 def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
              alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
-             kappa_sum, warm, target, largest_allowed, least, most):
+             kappa_sum, warm, target, largest_allowed, least, most, corrections, mass, sigma, offset):
     """``_solve``'s iterations, compiled: the warm start (``warm`` × Σκ) applied, then
     ``stiffness`` and ``pressure_kick`` until the mean error is below ``target`` and the
     largest at most ``largest_allowed`` after at least ``least`` iterations, or ``most``;
+    ``corrections`` times, once converged, ρ* is corrected by ``nonlinear_offset`` (unless
+    Δt |v|max is too short for it to matter, ``NONLINEAR_BOUND``) and the test made again;
     returns (iterations, mean error). From Python each iteration paid about 30 µs of
     dispatch for its two passes' 40 arguments (4536 particles: 0.4 ms of a 10 ms step at rest)."""
     for i in range(n):
@@ -305,13 +347,23 @@ def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pai
         kappa_ratio[i] = kappa_sum[i] / density[i]
     pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, pair_gradient, wall_gradient,
                   rest_density, dt)
-    iteration = 0
+    iteration = corrected = 0
+    if corrections:
+        offset[:n] = 0.0
     while True:
         error, largest = stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient,
                                    rest_density, density, alpha, wall_gradient, dt, divergence, surface, predict,
                                    wall_fraction, fluid_gradient, gradient_squares, tank, dim, table, inv_step, h,
                                    edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation)
-        if (iteration >= least and error < target and largest <= largest_allowed) or iteration >= most:
+        done = (iteration >= least and error < target and largest <= largest_allowed) or iteration >= most
+        if done and corrected < corrections:
+            corrected += 1
+            reach = dt * integration.max_speed(velocity, n) / h
+            if NONLINEAR_BOUND * reach * reach > NONLINEAR_SKIP * largest_allowed:
+                nonlinear_offset(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, h,
+                                 mass, sigma, rest_density, density, wall_fraction, dt, offset)
+                continue  # the errors again, from the corrected ρ*, before any further kick
+        if done:
             return iteration, error
         pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, pair_gradient,
                       kick_gradient, rest_density, dt)

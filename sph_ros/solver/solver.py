@@ -64,9 +64,10 @@ REINIT_FULL = 0.97  # a kernel sum this close to ρ₀ marks a full neighbourhoo
 # has added to)
 STATE = ("position", "velocity", "accel")
 # ``time_step.max_compression``: the compression a step leaves grows about in proportion to
-# Δt (3D water dam break, 2 s: 3.0 % largest at λ = 0.3, 1.2–1.9 % at λ = 0.15), so Δt is
-# scaled by COMPRESSION_AIM × limit / compression after each step, by no less than
-# DT_SCALE_SHRINK and no more than DT_SCALE_GROWTH a step, and never above the CFL's Δt
+# Δt (3D water dam break, 2 s, before dfsph.CORRECTIONS: 3.0 % largest at λ = 0.3, 1.2–1.9 %
+# at λ = 0.15), so Δt is scaled by COMPRESSION_AIM × limit / compression after each step,
+# by no less than DT_SCALE_SHRINK and no more than DT_SCALE_GROWTH a step, and never above
+# the CFL's Δt
 COMPRESSION_AIM = 0.75
 DT_SCALE_SHRINK = 0.5
 DT_SCALE_GROWTH = 1.1
