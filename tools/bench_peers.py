@@ -6,14 +6,18 @@ Times sph_ros's WCSPH (dam_break_3d, model.md's thesis model) and DFSPH (dam_bre
 with ``python -m sph_ros.bench``, then SPlisHSPlasH's WCSPH and DFSPH on the water dam break
 (``tools/peers/splishsplash_dam_break.py``, in the peer's own venv, which is not one of
 sph_ros's requirements; what differs between the scenes is in that file's docstring),
-each after the same warm-up for the same number of steps, with the same thread count, one
-after the other. Prints one JSON: each run's figures and the ratios sph_ros / peer of
-particle-steps/s, neighbour pairs/s and real-time factor.
+each after the same warm-up for the same number of steps, with the same thread count. This
+host's speed drifts by up to 35 % between runs a minute apart, so each ratio comes from a
+pair run back to back (ours and the peer's, in turns first), over ``--rounds`` rounds.
+Prints one JSON: each run's figures per round and the ratios sph_ros / peer of
+particle-steps/s, neighbour pairs/s and real-time factor, per round with their median and
+range.
 """
 import argparse
 import ctypes.util
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -57,16 +61,25 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=150)
     p.add_argument("--warmup", type=float, default=0.3, help="simulated seconds before timing")
     p.add_argument("--threads", type=int, default=os.cpu_count())
+    p.add_argument("--rounds", type=int, default=3, help="pairs of runs per method (each ratio's median and range)")
     args = p.parse_args(argv)
-    runs = {"sph_ros_wcsph": ours("dam_break_3d", args.steps, args.warmup, args.threads),
-            "sph_ros_dfsph": ours("dam_break_3d_water", args.steps, args.warmup, args.threads),
-            "splishsplash_wcsph": peer(args.peer_python, "wcsph", args.steps, args.warmup, args.threads),
-            "splishsplash_dfsph": peer(args.peer_python, "dfsph", args.steps, args.warmup, args.threads)}
+    scenes = {"wcsph": "dam_break_3d", "dfsph": "dam_break_3d_water"}
     keys = ("particle_steps_per_s", "pairs_per_s", "realtime_factor")
-    ratios = {f"{m}_{k}": runs[f"sph_ros_{m}"][k] / runs[f"splishsplash_{m}"][k]
-              for m in ("wcsph", "dfsph") for k in keys}
-    print(json.dumps({"steps": args.steps, "warmup_s": args.warmup, "threads": args.threads, "runs": runs,
-                      "ratios_sph_ros_over_splishsplash": ratios}, indent=1))
+    runs = {f"{who}_{m}": [] for m in scenes for who in ("sph_ros", "splishsplash")}
+    for round_ in range(args.rounds):
+        for method, scene in scenes.items():
+            pair = [("sph_ros", lambda: ours(scene, args.steps, args.warmup, args.threads)),
+                    ("splishsplash", lambda: peer(args.peer_python, method, args.steps, args.warmup, args.threads))]
+            for who, run in pair if round_ % 2 == 0 else pair[::-1]:
+                runs[f"{who}_{method}"].append(run())
+    ratios = {}
+    for m in scenes:
+        for k in keys:
+            each = [a[k] / b[k] for a, b in zip(runs[f"sph_ros_{m}"], runs[f"splishsplash_{m}"])]
+            ratios[f"{m}_{k}"] = {"median": statistics.median(each), "min": min(each), "max": max(each),
+                                  "rounds": each}
+    print(json.dumps({"steps": args.steps, "warmup_s": args.warmup, "threads": args.threads, "rounds": args.rounds,
+                      "runs": runs, "ratios_sph_ros_over_splishsplash": ratios}, indent=1))
     return 0
 
 
