@@ -48,8 +48,8 @@ SCHEMA = {
     "negative_pressure": bool,
     "kernel": str,
     "walls": str,
-    "dfsph": {"density_error_target": float, "divergence_error_target": float, "max_density_error": float,
-              "min_iterations": int,
+    "dfsph": {"density_error_target": float, "rest_density_error_target": float, "divergence_error_target": float,
+              "max_density_error": float, "min_iterations": int,
               "divergence_min_iterations": int, "max_iterations": int, "relaxation": float, "xsph": float},
 }
 BLOCK_SCHEMA = {"min": list, "max": list}
@@ -230,12 +230,13 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
                          f"time_step.mode: adaptive (it shortens DFSPH's adaptive steps)")
     df = DfsphSettings(**data.get("dfsph", {}))
     if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
+            and 0.0 <= df.rest_density_error_target <= df.density_error_target
             and df.density_error_target <= df.max_density_error < 1.0
             and 1 <= df.min_iterations <= df.max_iterations <= 1000
             and 1 <= df.divergence_min_iterations <= df.max_iterations and 0.0 <= df.xsph < 1.0
             and 0.0 < df.relaxation < 2.0):
         raise SceneError(f"{source}: dfsph needs 0 < density_error_target, divergence_error_target < 0.1, "
-                         f"density_error_target ≤ max_density_error < 1, "
+                         f"0 ≤ rest_density_error_target ≤ density_error_target ≤ max_density_error < 1, "
                          f"1 ≤ min_iterations, divergence_min_iterations ≤ max_iterations ≤ 1000, 0 ≤ xsph < 1 "
                          f"and 0 < relaxation < 2")
     return Scene(name=path.stem, source=source, description=data.get("description", ""), dim=dim,
@@ -249,6 +250,7 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
                  density=density, density_reinit_steps=reinit, negative_pressure=negative_pressure,
                  kernel=kernel, walls=walls,
                  dfsph=replace(df, density_error_target=float(df.density_error_target),
+                               rest_density_error_target=float(df.rest_density_error_target),
                                max_density_error=float(df.max_density_error),
                                divergence_error_target=float(df.divergence_error_target), xsph=float(df.xsph),
                                relaxation=float(df.relaxation)))

@@ -151,6 +151,52 @@ def test_over_relaxed_density_solve_takes_fewer_iterations_at_rest():
         assert largest < 0.01 and mean < 0.001 and gain <= 1e-3 * abs(start)  # issue 10: 1 %
 
 
+# the water scenes' density solve before the rest target (2026-12-17): over-relaxed, one η
+OVER_RELAXED = {"dfsph": {"relaxation": 1.3, "rest_density_error_target": 0.0}}
+
+
+def test_the_rest_target_applies_where_the_step_stays_at_its_cap():
+    """``dfsph.rest_density_error_target`` replaces η only where the fastest particle moves
+    under λ spacings in a step at the cap (λ d/|v|max ≥ ``time_step.dt``)."""
+    s = load_solver("hydrostatic_3d_water")
+    ts, settings = s.scene.time_step, s.scene.dfsph
+    slow = 0.9 * ts.cfl_factor * s.spacing / ts.dt  # m/s
+    velocities = np.zeros((s.n, 3))
+    velocities[0, 2] = slow
+    s.set_state(velocities=velocities)
+    assert dfsph.density_target(s) == settings.rest_density_error_target
+    velocities[0, 2] = slow / 0.8
+    s.set_state(velocities=velocities)
+    assert dfsph.density_target(s) == settings.density_error_target
+    assert 0.0 < settings.rest_density_error_target < settings.density_error_target
+    assert dfsph.density_target(load_solver("hydrostatic_3d_water", OVER_RELAXED)) == settings.density_error_target
+
+
+def floor_speed(overrides, settle=10.0, window=2.0):
+    """hydrostatic_3d_water: the median over ``window`` s (each 1/60 s period, after
+    ``settle`` s) of its floor layer's median speed, m/s, and the last step's iterations."""
+    s = load_solver("hydrostatic_3d_water", overrides)
+    floor_layer = round(s.scene.tank_size[0] / s.spacing) * round(s.scene.tank_size[1] / s.spacing)
+    s.advance(settle)
+    medians = []
+    while s.time < settle + window - 1e-9:
+        s.advance(1.0 / 60.0)
+        lowest = np.argsort(s.positions[:, 2])[:floor_layer]
+        medians.append(np.median(np.linalg.norm(s.velocities[lowest], axis=1)))
+    return float(np.median(medians)), s.last_iterations
+
+
+def test_a_tighter_target_at_rest_quiets_the_floor():
+    """Issue 10's < 1 mm/s on the floor at rest: the water scenes' ω = 1 with the 0.02 % rest
+    target. Measured 2026-12-17, 10–15 s, each second's median: 0.64, 0.34, 0.37, 0.29,
+    0.22 mm/s at 30 iterations a step, against 2.64–2.40 mm/s at 15 with ω = 1.3 and
+    η = 0.05 % everywhere (the scenes' setting before)."""
+    quiet, quiet_iterations = floor_speed(None)
+    over_relaxed, over_relaxed_iterations = floor_speed(OVER_RELAXED)
+    assert quiet < 0.001 and quiet < 0.5 * over_relaxed
+    assert quiet_iterations > over_relaxed_iterations  # what it costs
+
+
 def test_no_step_of_the_collapse_leaves_more_than_the_compression_limit():
     """``time_step.max_compression`` (1 % in the water scenes, issue 10's bound on every step)
     in the 3D water dam break's first second, when the column collapses and hits the far
@@ -300,6 +346,8 @@ def test_periods_land_without_a_sliver_of_a_step(period):
     ({"dfsph": {"xsph": 1.5}}, "0 ≤ xsph < 1"),
     ({"dfsph": {"relaxation": 2.0}}, "0 < relaxation < 2"),
     ({"dfsph": {"relaxation": 0.0}}, "0 < relaxation < 2"),
+    ({"dfsph": {"rest_density_error_target": 0.001}}, "0 ≤ rest_density_error_target ≤ density_error_target"),
+    ({"dfsph": {"rest_density_error_target": -0.0001}}, "0 ≤ rest_density_error_target ≤ density_error_target"),
     ({"time_step": {"max_compression": 1.0}}, "max_compression must be in"),
     ({"time_step": {"max_compression": -0.01}}, "max_compression must be in"),
     ({"time_step": {"mode": "fixed"}}, "max_compression needs")])

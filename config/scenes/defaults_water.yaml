@@ -16,10 +16,11 @@ time_step:
   max_compression: 0.01     # a step leaving any particle more than 1 % compressed is redone shorter
 dfsph:
   density_error_target: 0.0005   # mean predicted compression, 0.05 %
+  rest_density_error_target: 0.0002  # 0.02 % where Δt stays at its cap (at rest the noise a solve leaves, ≈ η h/Δt, is what shows)
   divergence_error_target: 0.001 # mean Dρ/Dt Δt/ρ₀, 0.1 % (Bender & Koschier 2017)
   max_density_error: 0.01        # and no particle's predicted compression above 1 %
   min_iterations: 2              # density solve (as SPlisHSPlasH)
   divergence_min_iterations: 1   # divergence solve (as SPlisHSPlasH)
   max_iterations: 100
-  relaxation: 1.3                # ω of the density solve's Jacobi steps (over-relaxed: 1/3 fewer iterations at rest)
+  relaxation: 1.0                # ω of the density solve's Jacobi steps (1.3: a third fewer at rest, 3× the floor's noise)
   xsph: 0.03                     # XSPH velocity smoothing ε (Monaghan 1989): damps particle-scale motion

@@ -300,8 +300,9 @@ NONLINEAR_SKIP = 0.25
 WARM_START = 0.5  # share of the last step's Σκ a solve starts from (as SPlisHSPlasH's DFSPH)
 
 
-def _solve(s, dt, kappa_sum, divergence):
-    """One of the two solves on s._velocity (v*); returns (iterations, final mean error).
+def _solve(s, dt, kappa_sum, divergence, target=None):
+    """One of the two solves on s._velocity (v*), the density solve to the mean error
+    ``target``; returns (iterations, final mean error).
     Warm start: half of the last step's Σκ is applied first and the sum grows from it; the
     iterations only add pressure (κ ≥ 0), so the half keeps a pressure no longer needed
     from lingering (with all of it, an expanding fluid kept being pushed apart). Into a
@@ -323,11 +324,22 @@ def _solve(s, dt, kappa_sum, divergence):
                     s._pressure_term,  # this iteration's κ (scratch: DFSPH has no p/ρ² of its own)
                     s._kappa_ratio, 1.0 if divergence else settings.relaxation, kappa_sum,
                     WARM_START * min(1.0, s._kappa_dt / dt) ** (1 if divergence else 2),
-                    settings.divergence_error_target if divergence else settings.density_error_target,
+                    settings.divergence_error_target if divergence else target,
                     math.inf if divergence else settings.max_density_error,
                     settings.divergence_min_iterations if divergence else settings.min_iterations,
                     settings.max_iterations, 0 if divergence else CORRECTIONS, fl.particle_mass, s.kernel_sigma,
                     s._scratch1)
+
+
+def density_target(s):
+    """The density solve's target η for the step about to start (called before its kick):
+    ``dfsph.rest_density_error_target`` where the water is slow enough for Δt to stay at its
+    cap, λ d/|v|max ≥ ``time_step.dt`` (``DfsphSettings``), else ``dfsph.density_error_target``."""
+    settings, ts = s.scene.dfsph, s.scene.time_step
+    if not settings.rest_density_error_target:
+        return settings.density_error_target
+    at_rest = integration.max_speed(s._velocity, s.n) * ts.dt <= ts.cfl_factor * s.spacing
+    return settings.rest_density_error_target if at_rest else settings.density_error_target
 
 
 @njit(cache=True, nogil=True)
@@ -379,8 +391,9 @@ def step(solver, dt):
     s = solver
     n = s.n
     t0 = time.perf_counter()
+    target = density_target(s)                                               # from v at the step's start
     integration.kick(s._velocity, s._accel, n, dt, s._velocity)            # v* = v + Δt a
-    s.last_iterations, s.last_compression = _solve(s, dt, s._kappa_density, divergence=False)
+    s.last_iterations, s.last_compression = _solve(s, dt, s._kappa_density, divergence=False, target=target)
     t1 = time.perf_counter()
     drift_speed = integration.max_speed(s._velocity, n)
     integration.drift_and_collide(s._position, s._velocity, n, dt, s._centre, s._half_extent,

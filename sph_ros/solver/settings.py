@@ -56,12 +56,21 @@ class DfsphSettings:
     the particle-scale modes (measured in the README: 1.3 cut the iterations at rest by a
     third, 1.6 left 0.15 % mean compression and the settling stalled).
 
+    ``rest_density_error_target`` (0 = ``density_error_target`` everywhere) replaces
+    ``density_error_target`` in steps where the water is slow enough that Δt stays at its cap
+    ``time_step.dt``, the fastest particle under λ spacings a capped step (the velocity CFL
+    does not bind: water at rest). Each step's solve leaves a velocity noise of about η h/Δt
+    for the next to undo, and at rest that noise is all the water shows; there the node has
+    the time for the iterations a tighter η takes, while in a fast flow the noise is small
+    against the flow and the step's cost is what holds the node back.
+
     ``xsph`` ε smooths each step's final velocities towards their neighbours',
     v_i += ε Σ_j m (v_j − v_i) W_ij / ρ̄_ij, ρ̄_ij = (ρ_i + ρ_j)/2 (Monaghan 1989, "On the
     problem of penetration in particle methods"; 0 = off): numerical damping of
     particle-scale motion, which the physical viscosity cannot reach at this resolution."""
 
     density_error_target: float = 0.0005
+    rest_density_error_target: float = 0.0
     max_density_error: float = 0.01
     divergence_error_target: float = 0.001
     min_iterations: int = 2
