@@ -112,8 +112,10 @@ def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
     pressure reads 0.5–1.5 % below the weight above it, by how the particles happen to pack
     (rounding-level changes to the pair sums, 2026-12-17, gave two runs whose states parted
     within 30 steps and whose 2–8 s medians read 0.0085 and 0.0144). Six runs started
-    0.0037 s apart read 0.0043–0.0183 as the mean over 3–6 s (this one 0.0183), 0.011–0.022
-    as the 95th percentile. So the issue's 0.02 is asserted on the mean over 3 s, and below
+    0.0037 s apart read 0.0058–0.0187 as the mean over 3–6 s (this one 0.0161), 0.011–0.024
+    as the 95th percentile, the largest compression at 6 s 0.08–0.09 %, the mean |ρ/ρ₀ − 1|
+    0.022 % (late 2026-12-17, with the rest target; before it 0.0043–0.0183 and
+    0.011–0.022). So the issue's 0.02 is asserted on the mean over 3 s, and below
     0.03 on the 95th percentile; the middle column's weight per area (the profile's bottom
     pressure, Pa) within 7 % of ρ₀ g d."""
     s, profile = water_at_rest
@@ -247,8 +249,9 @@ def test_water_at_rest_settles(water_at_rest):
     19 mm/s and 76 mm/s. What is left is the density solve's tolerance: each step leaves a
     compression of about η ρ₀ for the next to undo at about η h / Δt (1.6 mm/s at η = 0.05 %,
     Δt = 1/60 s; half as long a step leaves twice as much: 3.9 mm/s on the floor at 14 s with
-    Δt ≤ 1/120 s, 2.4 with 1/60). η = 0.02 % reaches 1.1–1.3 mm/s after 16 s. The issue's
-    < 1 mm/s is not met."""
+    Δt ≤ 1/120 s, 2.4 with 1/60). At 6 s the water is still settling: with the rest target
+    (late 2026-12-17) 0.0008 J, 4.5 mm/s (floor layer 2.8), fastest 30 mm/s; the floor's
+    < 1 mm/s comes after 10 s (``test_a_tighter_target_at_rest_quiets_the_floor``)."""
     s, _ = water_at_rest
     speed = np.linalg.norm(s.velocities, axis=1)
     assert s.kinetic_energy() < 0.002
