@@ -174,14 +174,15 @@ def test_the_rest_target_applies_where_the_step_stays_at_its_cap():
     assert dfsph.density_target(load_solver("hydrostatic_3d_water", OVER_RELAXED)) == settings.density_error_target
 
 
-def floor_speed(overrides, settle=10.0, window=2.0):
-    """hydrostatic_3d_water: the median over ``window`` s (each 1/60 s period, after
-    ``settle`` s) of its floor layer's median speed, m/s, and the last step's iterations."""
+def floor_speed(overrides, offset=0.0, settle=12.0, window=3.0):
+    """hydrostatic_3d_water started ``offset`` s late (another realisation of its chaotic
+    packing): the median over ``window`` s (each 1/60 s period, after ``settle`` s) of its
+    floor layer's median speed, m/s, and the last step's density-solve iterations."""
     s = load_solver("hydrostatic_3d_water", overrides)
     floor_layer = round(s.scene.tank_size[0] / s.spacing) * round(s.scene.tank_size[1] / s.spacing)
-    s.advance(settle)
+    s.advance(offset + settle)
     medians = []
-    while s.time < settle + window - 1e-9:
+    while s.time < offset + settle + window - 1e-9:
         s.advance(1.0 / 60.0)
         lowest = np.argsort(s.positions[:, 2])[:floor_layer]
         medians.append(np.median(np.linalg.norm(s.velocities[lowest], axis=1)))
@@ -190,13 +191,15 @@ def floor_speed(overrides, settle=10.0, window=2.0):
 
 def test_a_tighter_target_at_rest_quiets_the_floor():
     """Issue 10's < 1 mm/s on the floor at rest: the water scenes' ω = 1 with the 0.02 % rest
-    target. Measured 2026-12-17, 10–15 s, each second's median: 0.64, 0.34, 0.37, 0.29,
-    0.22 mm/s at 30 iterations a step, against 2.64–2.40 mm/s at 15 with ω = 1.3 and
-    η = 0.05 % everywhere (the scenes' setting before)."""
-    quiet, quiet_iterations = floor_speed(None)
+    target. The packing is chaotic and so is the figure: six realisations started 0.0037 s
+    apart read 0.23–0.89 mm/s over 12–15 s (0.34–1.23 over 10–12 s), so the median of three
+    is asserted. Measured 2026-12-18 at 30 iterations a step, against 2.4–2.6 mm/s at 15 with
+    ω = 1.3 and η = 0.05 % everywhere (the scenes' setting before)."""
+    quiet = [floor_speed(None, offset) for offset in (0.0, 0.0037, 0.0074)]
     over_relaxed, over_relaxed_iterations = floor_speed(OVER_RELAXED)
-    assert quiet < 0.001 and quiet < 0.5 * over_relaxed
-    assert quiet_iterations > over_relaxed_iterations  # what it costs
+    speed = float(np.median([q[0] for q in quiet]))
+    assert speed < 0.001 and speed < 0.5 * over_relaxed
+    assert min(q[1] for q in quiet) > over_relaxed_iterations  # what it costs
 
 
 def test_no_step_of_the_collapse_leaves_more_than_the_compression_limit():

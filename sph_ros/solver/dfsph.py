@@ -140,7 +140,8 @@ SURFACE_NEIGHBOURS = {3: 20, 2: 7}
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
 def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
               alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
-              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation):
+              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
+              correct, mass, sigma, offset):
     """One iteration's κ (m²/s²) into ``kappa`` and κ/ρ into ``kappa_ratio``, from the rate of
     density change of the current v*, Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + the walls';
     κ is the error's Jacobi step scaled by ``relaxation`` ω. Returns the mean and the largest
@@ -154,7 +155,14 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
     with ∇F(x*) into ``kick_gradient`` (the kick's wall term) and α at x*,
     ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²). A particle moving at 3 m/s crosses the walls'
     contact term (``walls.CONTACT``, half a spacing deep) within one step, where the gradient
-    at x does not see it (+95 % compression in the 2D dam break)."""
+    at x does not see it (+95 % compression in the 2D dam break).
+
+    With ``correct`` (the density solve, once converged: ``CORRECTIONS``) ρ* first takes what
+    the linear prediction misses, the kernel sum at the predicted positions x* = x + Δt v*,
+    Σ_j m W(|x*_i − x*_j|), less the fluid's part of the prediction, ρ_i − ρ₀ F_i + Δt Σ_j
+    (v*_i − v*_j)·m ∇W_ij (kg/m³; the walls' part is ρ₀ F(x*) in both). ``density`` holds
+    ρ_i + the last ``offset``; both move to the new offset. In this pass rather than one of its
+    own, which read the same neighbours and velocities."""
     total = 0.0
     largest = 0.0
     for i in prange(n):
@@ -165,6 +173,18 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
         for c in range(len(js)):
             j = js[c]
             rate += (vx - velocity[j, 0]) * ux[c] + (vy - velocity[j, 1]) * uy[c] + (vz - velocity[j, 2]) * uz[c]
+        if correct:
+            xi, yi, zi = position[i, 0] + dt * vx, position[i, 1] + dt * vy, position[i, 2] + dt * vz
+            summed = 0.0
+            for c in range(len(js)):
+                j = js[c]
+                dx = xi - (position[j, 0] + dt * velocity[j, 0])
+                dy = yi - (position[j, 1] + dt * velocity[j, 1])
+                dz = zi - (position[j, 2] + dt * velocity[j, 2])
+                summed += cubic(math.sqrt(dx * dx + dy * dy + dz * dz), h, sigma)
+            new = mass * summed - (density[i] - offset[i] - rest_density * wall_fraction[i] + dt * rate)
+            density[i] += new - offset[i]
+            offset[i] = new
         a = alpha[i]
         if predict:
             for axis in range(3):
@@ -187,33 +207,6 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
         total += error
         largest = max(largest, error)
     return (total / (n * rest_density) if n else 0.0), largest / rest_density
-
-
-@njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
-def nonlinear_offset(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, h, mass, sigma,
-                     rest_density, density, wall_fraction, dt, offset):
-    """What the linear prediction misses: the kernel sum at the predicted positions
-    x* = x + Δt v*, Σ_j m W(|x*_i − x*_j|), less the fluid's part of the linear prediction,
-    ρ_i − ρ₀ F_i + Δt Σ_j (v*_i − v*_j)·m ∇W_ij (kg/m³; the walls' part is the same in both:
-    ρ₀ F(x*)). ``density`` holds ρ_i + the last ``offset``; both move to the new offset."""
-    for i in prange(n):
-        js = list_slots(neighbour_list, i, stride, neighbour_count)
-        ux, uy, uz = _gradient_slots(pair_gradient, i, stride, neighbour_count)
-        vx, vy, vz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
-        xi, yi, zi = position[i, 0] + dt * vx, position[i, 1] + dt * vy, position[i, 2] + dt * vz
-        summed = rate = 0.0
-        for c in range(len(js)):
-            j = js[c]
-            wx, wy, wz = velocity[j, 0], velocity[j, 1], velocity[j, 2]
-            dx = xi - (position[j, 0] + dt * wx)
-            dy = yi - (position[j, 1] + dt * wy)
-            dz = zi - (position[j, 2] + dt * wz)
-            summed += cubic(math.sqrt(dx * dx + dy * dy + dz * dz), h, sigma)
-            rate += (vx - wx) * ux[c] + (vy - wy) * uy[c] + (vz - wz) * uz[c]
-        linear = density[i] - offset[i] - rest_density * wall_fraction[i] + dt * rate
-        new = mass * summed - linear
-        density[i] += new - offset[i]
-        offset[i] = new
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -290,7 +283,7 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
 # collapse the kernel sum at x + Δt v* came out up to 4.5 % above it (λ = 0.5; what a step
 # then left was ρ/ρ₀ − 1 above the 1 % allowed, and ``time_step.max_compression`` redid 43 of
 # 1025 steps in 2 s at λ = 0.3). So once the linear solve has converged, what it missed,
-# ``nonlinear_offset``, is added to ρ_i and the solve goes on from there, CORRECTIONS times a
+# (``stiffness`` with ``correct``), is added to ρ_i and the solve goes on from there, CORRECTIONS times a
 # step (one left 2–6 steps in 2 s to redo at λ = 0.3–0.5). The offset stayed below
 # NONLINEAR_BOUND (Δt |v|max / h)² (measured up to 1.46 ×, 0–12 s of that dam break): it is not
 # computed where that bound is under NONLINEAR_SKIP × the largest compression allowed (at rest).
@@ -350,7 +343,7 @@ def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pai
     """``_solve``'s iterations, compiled: the warm start (``warm`` × Σκ) applied, then
     ``stiffness`` and ``pressure_kick`` until the mean error is below ``target`` and the
     largest at most ``largest_allowed`` after at least ``least`` iterations, or ``most``;
-    ``corrections`` times, once converged, ρ* is corrected by ``nonlinear_offset`` (unless
+    ``corrections`` times, once converged, ρ* is corrected (``stiffness`` with ``correct``, unless
     Δt |v|max is too short for it to matter, ``NONLINEAR_BOUND``) and the test made again;
     returns (iterations, mean error). From Python each iteration paid about 30 µs of
     dispatch for its two passes' 40 arguments (4536 particles: 0.4 ms of a 10 ms step at rest)."""
@@ -360,20 +353,22 @@ def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pai
     pressure_kick(velocity, kappa_ratio, n, neighbour_list, stride, neighbour_count, pair_gradient, wall_gradient,
                   rest_density, dt)
     iteration = corrected = 0
+    correct = False
     if corrections:
         offset[:n] = 0.0
     while True:
         error, largest = stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient,
                                    rest_density, density, alpha, wall_gradient, dt, divergence, surface, predict,
                                    wall_fraction, fluid_gradient, gradient_squares, tank, dim, table, inv_step, h,
-                                   edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation)
+                                   edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
+                                   correct, mass, sigma, offset)
+        correct = False
         done = (iteration >= least and error < target and largest <= largest_allowed) or iteration >= most
         if done and corrected < corrections:
             corrected += 1
             reach = dt * integration.max_speed(velocity, n) / h
             if NONLINEAR_BOUND * reach * reach > NONLINEAR_SKIP * largest_allowed:
-                nonlinear_offset(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, h,
-                                 mass, sigma, rest_density, density, wall_fraction, dt, offset)
+                correct = True
                 continue  # the errors again, from the corrected ρ*, before any further kick
         if done:
             return iteration, error
