@@ -282,9 +282,9 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
 # The density solve predicts ρ* linearly, ρ + Δt Dρ/Dt, and over the 3D water dam break's
 # collapse the kernel sum at x + Δt v* came out up to 4.5 % above it (λ = 0.5; what a step
 # then left was ρ/ρ₀ − 1 above the 1 % allowed, and ``time_step.max_compression`` redid 43 of
-# 1025 steps in 2 s at λ = 0.3). So once the linear solve has converged, what it missed,
-# (``stiffness`` with ``correct``), is added to ρ_i and the solve goes on from there, CORRECTIONS times a
-# step (one left 2–6 steps in 2 s to redo at λ = 0.3–0.5). The offset stayed below
+# 1025 steps in 2 s at λ = 0.3). So once the linear solve has converged, what it missed is
+# added to ρ_i (``stiffness`` with ``correct``) and the solve goes on from there, CORRECTIONS
+# times a step (one left 2–6 steps in 2 s to redo at λ = 0.3–0.5). The offset stayed below
 # NONLINEAR_BOUND (Δt |v|max / h)² (measured up to 1.46 ×, 0–12 s of that dam break): it is not
 # computed where that bound is under NONLINEAR_SKIP × the largest compression allowed (at rest).
 CORRECTIONS = 1
