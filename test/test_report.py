@@ -83,3 +83,21 @@ def test_soak_mode_runs_the_water_row_alone_and_says_its_wall_time(tmp_path):
     assert row["stable"] and row["sim_s"] == pytest.approx(4.0) and row["wall_s"] > 0
     assert row["nan"] == 0 and row["escaped"] == 0 and row["max_density_ratio"] < 1.2
     assert "4 s in" in (tmp_path / "soak.md").read_text() and not (tmp_path / "report.md").exists()
+
+
+@pytest.mark.parametrize("scene, spacing", [("dam_break_mm_2d", 0.5), ("dam_break_mm_3d", 0.8)])
+def test_the_water_model_at_a_finer_spacing_keeps_two_spacings_of_support(scene, spacing):
+    """The full sweep's water rows at finer spacings (how the front converges): the particle
+    mass scales with the spacing to the power of the dimension and the support stays two of
+    the new rest spacings, so each particle keeps its neighbour count."""
+    from sph_ros.report.cases import Setting, sweep, water_overrides
+    from sph_ros.scene import load_scene
+    assert f"DFSPH water spacing×{spacing:g}" in [s.label for s in sweep(False, water_spacings=(spacing,))]
+    assert not any("spacing×" in s.label and "DFSPH" in s.label for s in sweep(True, water_spacings=(spacing,)))
+    base = Setting(WATER, water_overrides(), water=True).scene(scene)
+    finer = Setting(WATER, water_overrides(), spacing, water=True).scene(scene)
+    assert base.kernel == finer.kernel == "cubic_spline" and finer.pressure_solver == "dfsph"
+    assert finer.fluid.particle_mass == pytest.approx(base.fluid.particle_mass * spacing ** base.dim)
+    assert finer.fluid.support_radius == pytest.approx(2.0 * finer.fluid.rest_spacing(finer.dim))
+    assert finer.fluid.support_radius == pytest.approx(spacing * base.fluid.support_radius)
+    assert load_scene(scene).kernel == "mueller2003"  # the thesis scene itself is left as it is

@@ -74,9 +74,12 @@ def main(argv=None):
         return soak(args.soak, args.budget or args.soak, out)
     t0 = time.perf_counter()
     budget_s = args.budget if args.budget else (40.0 if args.quick else 300.0)
+    # the water model's fronts and period at finer spacings too: whether what separates them
+    # from the experiment and theory is resolution
     settings = {"hydrostatic_3d": sweep(args.quick, stiffness=(50.0, 200.0, 800.0)),
-                "dam_break_2d": sweep(args.quick), "dam_break_3d": sweep(args.quick, stiffness=(3.0, 30.0, 100.0)),
-                "sloshing_2d": sweep(args.quick, stiffness=(3.0, 30.0, 300.0))}
+                "dam_break_2d": sweep(args.quick, water_spacings=(0.5, 0.25)),
+                "dam_break_3d": sweep(args.quick, stiffness=(3.0, 30.0, 100.0), water_spacings=(0.8,)),
+                "sloshing_2d": sweep(args.quick, stiffness=(3.0, 30.0, 300.0), water_spacings=(0.5,))}
     if args.quick:  # 3D dam break: model.md's k = 30 and the continuity density only
         settings["dam_break_3d"] = [r for r in settings["dam_break_3d"]
                                     if r.label in ("WCSPH k=30 adaptive", f"WCSPH k=30 adaptive {CONSERVATIVE_LABEL}",

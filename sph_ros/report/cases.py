@@ -58,8 +58,9 @@ class Setting:
         return load_scene(name, over)
 
 
-def sweep(quick, with_pcisph=True, stiffness=(3.0, 30.0, 300.0)):
-    """The settings swept per case: resolution, stiffness, time-step control, pressure solver."""
+def sweep(quick, with_pcisph=True, stiffness=(3.0, 30.0, 300.0), water_spacings=()):
+    """The settings swept per case: resolution, stiffness, time-step control, pressure solver;
+    the water model also at ``water_spacings`` (spacing relative to the scene's; not quick)."""
     out = []
     ks = stiffness[:2] if quick else stiffness
     for k in ks:
@@ -74,6 +75,8 @@ def sweep(quick, with_pcisph=True, stiffness=(3.0, 30.0, 300.0)):
         for r in (1.25, 0.8):
             out.append(Setting(f"WCSPH k={ks[-1]:g} spacing×{r:g}", {"fluid": {"stiffness": ks[-1]}}, r))
     out.append(Setting("DFSPH water", water_overrides(), water=True))
+    for r in () if quick else water_spacings:
+        out.append(Setting(f"DFSPH water spacing×{r:g}", water_overrides(), r, water=True))
     if with_pcisph:
         pcisph = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
         out.append(Setting("PCISPH 1%", pcisph))
