@@ -73,6 +73,20 @@ def hydrostatic_profile(positions, pressures, tank_size, particle_mass, g, spaci
     return worst / bottom, mean / bottom, bottom
 
 
+def rest_depth(count, tank_size, particle_mass, rest_density):
+    """N m / (ρ₀ A), m: the depth that ``count`` particles fill at rest density on the floor
+    of a 3D tank."""
+    return count * particle_mass / (rest_density * tank_size[0] * tank_size[1])
+
+
+def depth_error(positions, tank_size, particle_mass, rest_density):
+    """Twice the mean particle height over the rest depth, minus 1: how far a layer at rest
+    on the whole floor stands over (+) or short of (−) its volume at ρ₀ (a lattice of whole
+    layers from s/2 up reads exactly 0)."""
+    depth = rest_depth(len(positions), tank_size, particle_mass, rest_density)
+    return float(2.0 * positions[:, 2].mean() / depth - 1.0)
+
+
 def oscillation_period(t, x):
     """Mean period of a signal from its upward crossings of its mean (linear interpolation)."""
     t, x = np.asarray(t, float), np.asarray(x, float) - np.mean(x)

@@ -5,7 +5,7 @@ import pytest
 
 from sph_ros import metrics
 from sph_ros.scene import SceneError, load_scene, load_solver
-from sph_ros.solver import dfsph, walls
+from sph_ros.solver import Solver, dfsph, walls
 from sph_ros.solver.cubic_spline import cubic, cubic_constant
 from sph_ros.solver.lattice import lattice_offsets
 
@@ -125,7 +125,8 @@ def test_water_at_rest_holds_its_density_and_pressure(water_at_rest):
     g = -s.fluid.gravity[2]
     mean, bottom = profile.mean(axis=0)
     assert mean < 0.02 and np.percentile(profile[:, 0], 95) < 0.03
-    assert bottom == pytest.approx(s.fluid.rest_density * g * rest_depth(s), rel=0.07)
+    depth = metrics.rest_depth(s.n, s.scene.tank_size, s.fluid.particle_mass, s.fluid.rest_density)
+    assert bottom == pytest.approx(s.fluid.rest_density * g * depth, rel=0.07)
     assert np.isfinite(s.positions).all() and inside_tank(s) and s.retries == 0
 
 
@@ -261,11 +262,6 @@ def test_water_at_rest_settles(water_at_rest):
     assert np.median(speed) < 0.008 and speed.max() < 0.06
 
 
-def rest_depth(s):
-    """N m / (ρ₀ A), m: the depth the water fills at rest density."""
-    return s.n * s.fluid.particle_mass / (s.fluid.rest_density * s.scene.tank_size[0] * s.scene.tank_size[1])
-
-
 def test_water_at_rest_stands_near_its_rest_depth_with_no_sheet_on_the_floor(water_at_rest):
     """The floor layer rests about half a spacing up, as the lattice it started from. Measured
     after 6 s (2026-12-17): floor layer at 0.0122 m (s/2 = 0.0136), none below s/4, twice the
@@ -281,7 +277,28 @@ def test_water_at_rest_stands_near_its_rest_depth_with_no_sheet_on_the_floor(wat
     floor_layer = round(s.scene.tank_size[0] / s.spacing) * round(s.scene.tank_size[1] / s.spacing)
     assert z[:floor_layer].mean() == pytest.approx(0.5 * s.spacing, rel=0.15)
     assert (z < 0.25 * s.spacing).sum() == 0
-    assert 2.0 * z.mean() == pytest.approx(rest_depth(s), rel=0.02)
+    assert metrics.depth_error(s.positions, s.scene.tank_size, s.fluid.particle_mass,
+                               s.fluid.rest_density) == pytest.approx(0.0, abs=0.02)
+
+
+def test_the_depth_shortfall_shrinks_with_the_spacing(water_at_rest):
+    """The top layer's sag into the hollows below and the floor layer's are each a fraction
+    of a spacing, so the depth they cost falls as the water gets more layers deep. Measured
+    (2026-12-18, ``hydrostatic_3d_water`` with m ∝ s³ and h = 2 s): 1.49 % short at 6 layers
+    (s = 27.2 mm), 1.06 % at 9 and 0.83 % at 13 (s = 13.6 mm, 16 848 particles) after 6 s;
+    the top layer 0.72, 0.73 and 0.75 s below the rest depth (0.5 on the lattice), the floor
+    layer at 0.448 s at each. At 13 layers, after 3 s: 0.81 %."""
+    from sph_ros.report.cases import Setting
+    coarse, _ = water_at_rest
+    finer = Solver(Setting("finer", {}, 0.5).scene("hydrostatic_3d_water"))
+    assert finer.n == 8 * coarse.n * 13 // 12   # 13 layers of twice as many across, against 6
+    finer.advance(3.0)
+
+    def error(s):
+        return metrics.depth_error(s.positions, s.scene.tank_size, s.fluid.particle_mass, s.fluid.rest_density)
+    assert -0.01 < error(finer) < 0.0
+    assert error(finer) > 0.7 * error(coarse)
+    assert np.isfinite(finer.positions).all() and inside_tank(finer) and finer.retries == 0
 
 
 def test_dam_break_as_water_stays_incompressible():

@@ -36,6 +36,17 @@ def test_front_speed_ignores_an_early_offset():
     assert math.isnan(metrics.front_speed(T, Z, 2.0, 2.0))
 
 
+def test_depth_error_reads_zero_on_whole_layers_and_twice_a_sag():
+    """6 × 4 × 3 sites of s = 0.1 m³/1000 kg in a 0.6 × 0.4 m tank: 3 layers from s/2 stand
+    exactly their rest depth 0.3 m; the whole lattice 1 cm lower reads 2 cm short."""
+    s = 0.1
+    grid = np.stack(np.meshgrid(*(np.arange(k) + 0.5 for k in (6, 4, 3)), indexing="ij"), -1).reshape(-1, 3) * s
+    mass = 1000.0 * s ** 3
+    assert metrics.depth_error(grid, (0.6, 0.4, 1.0), mass, 1000.0) == pytest.approx(0.0, abs=1e-12)
+    sag = grid - [0.0, 0.0, 0.01]
+    assert metrics.depth_error(sag, (0.6, 0.4, 1.0), mass, 1000.0) == pytest.approx(-0.02 / 0.3)
+
+
 def test_dimensionless_front():
     T, Z = metrics.dimensionless_front([0.5], [0.4], a=0.2, g=9.82)
     assert T[0] == pytest.approx(0.5 * math.sqrt(2 * 9.82 / 0.2)) and Z[0] == pytest.approx(2.0)

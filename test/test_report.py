@@ -85,7 +85,8 @@ def test_soak_mode_runs_the_water_row_alone_and_says_its_wall_time(tmp_path):
     assert "4 s in" in (tmp_path / "soak.md").read_text() and not (tmp_path / "report.md").exists()
 
 
-@pytest.mark.parametrize("scene, spacing", [("dam_break_mm_2d", 0.5), ("dam_break_mm_3d", 0.8)])
+@pytest.mark.parametrize("scene, spacing", [("hydrostatic_3d", 0.5), ("dam_break_mm_2d", 0.5),
+                                            ("dam_break_mm_3d", 0.8)])
 def test_the_water_model_at_a_finer_spacing_keeps_two_spacings_of_support(scene, spacing):
     """The full sweep's water rows at finer spacings (how the front converges): the particle
     mass scales with the spacing to the power of the dimension and the support stays two of

@@ -76,7 +76,7 @@ def main(argv=None):
     budget_s = args.budget if args.budget else (40.0 if args.quick else 300.0)
     # the water model's fronts and period at finer spacings too: whether what separates them
     # from the experiment and theory is resolution
-    settings = {"hydrostatic_3d": sweep(args.quick, stiffness=(50.0, 200.0, 800.0)),
+    settings = {"hydrostatic_3d": sweep(args.quick, stiffness=(50.0, 200.0, 800.0), water_spacings=(0.75, 0.5)),
                 "dam_break_2d": sweep(args.quick, water_spacings=(0.5, 0.25)),
                 "dam_break_3d": sweep(args.quick, stiffness=(3.0, 30.0, 100.0), water_spacings=(0.8,)),
                 "sloshing_2d": sweep(args.quick, stiffness=(3.0, 30.0, 300.0), water_spacings=(0.5,))}

@@ -137,6 +137,8 @@ def hydrostatic(setting, quick, budget_s):
     return {**why, "error": mean, "profile_max_bin_error": worst, "profile_mean_error": mean,
             "bottom_pressure_pa": bottom, "max_abs_density_error": float(np.abs(e).max()),
             "max_compression": float(e.max()), "mean_abs_density_error": float(np.abs(e).mean()),
+            "depth_error": metrics.depth_error(s.positions, s.scene.tank_size, s.fluid.particle_mass,
+                                               s.fluid.rest_density),
             "residual_kinetic_energy_j": s.kinetic_energy(), "particles": s.n,
             "cost_s_per_sim_s": wall / settle, "steps": s.steps}
 

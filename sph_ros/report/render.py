@@ -82,7 +82,7 @@ def row_note(case, r):
     """The case's own figures of one accuracy row, for the table's notes column."""
     if case == "hydrostatic_3d":
         return (f"max |ρ/ρ₀−1| {r['max_abs_density_error']:.3f}, max compression {r['max_compression']:.4f}, "
-                f"KE {r['residual_kinetic_energy_j']:.2e} J")
+                f"KE {r['residual_kinetic_energy_j']:.2e} J, depth {100 * r['depth_error']:+.2f} % of N m/(ρ₀ A)")
     if case == "sloshing_2d":
         return f"T = {r['period_s']:.4f} s vs {r['theory_period_s']:.4f} s"
     return (f"a = {r['a_m']:.3f} m, H = {r['H_m']:.3f} m, {r['points_compared']} points, "
