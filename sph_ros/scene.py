@@ -61,15 +61,20 @@ DEFAULT_SCENE = "dam_break_3d_water"
 
 
 def scene_directory() -> Path:
-    """``config/scenes`` of the installed package (ament index), else of the source tree."""
+    """``config/scenes`` of the installed package (ament index; or, in an unsourced shell,
+    the share folder of the install prefix this module lies in), else of the source tree."""
     try:
         from ament_index_python.packages import get_package_share_directory
         installed = Path(get_package_share_directory("sph_ros")) / "config" / "scenes"
         if installed.is_dir():
             return installed
-    except Exception:  # not installed through colcon, or no ament index: use the source tree
+    except Exception:  # not installed through colcon, or no ament index (an unsourced shell)
         pass
-    return Path(__file__).resolve().parent.parent / "config" / "scenes"
+    here = Path(__file__).resolve().parent  # <prefix>/lib/pythonX.Y/site-packages/sph_ros when installed
+    beside = here.parents[3] / "share" / "sph_ros" / "config" / "scenes" if len(here.parents) > 3 else None
+    if beside is not None and here.parent.name == "site-packages" and beside.is_dir():
+        return beside
+    return here.parent / "config" / "scenes"
 
 
 def available_scenes():

@@ -1,9 +1,15 @@
 """Scene files: every shipped scene loads; bad keys and values are errors naming key and file."""
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
 from sph_ros.scene import SceneError, available_scenes, load_scene
 from sph_ros.solver import FluidParameters
+
+from rosgraph import ROOT, executable
 
 
 def test_shipped_scenes_load():
@@ -93,3 +99,18 @@ def test_overrides_are_checked_and_applied():
 def test_two_dimensional_scene_lives_in_xz_plane():
     scene = load_scene("dam_break_2d")
     assert scene.tank_size[1] == 0.0 and scene.blocks[0].max[1] == 0.0
+
+
+def test_the_installed_executables_run_from_an_unsourced_shell(tmp_path):
+    """As the acceptance probes start them: no install/setup.bash sourced, so no ament index
+    and no PYTHONPATH. The venv finds the installed package (``make build``'s .pth), and the
+    package finds its scenes in the install's share folder, not the source tree's."""
+    env = {k: v for k, v in os.environ.items()
+           if k != "PYTHONPATH" and not k.startswith(("AMENT", "COLCON"))}
+    done = subprocess.run([executable("simulate"), "--seconds", "0.001", "--report-every", "0.001"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "scene dam_break_3d_water" in done.stdout
+    where = subprocess.run([sys.executable, "-c", "import sph_ros.scene as s; print(s.scene_directory())"],
+                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert where.stdout.strip() == str(ROOT / "install" / "sph_ros" / "share" / "sph_ros" / "config" / "scenes")
