@@ -70,10 +70,11 @@ def scene_directory() -> Path:
             return installed
     except Exception:  # not installed through colcon, or no ament index (an unsourced shell)
         pass
-    here = Path(__file__).resolve().parent  # <prefix>/lib/pythonX.Y/site-packages/sph_ros when installed
-    beside = here.parents[3] / "share" / "sph_ros" / "config" / "scenes" if len(here.parents) > 3 else None
-    if beside is not None and here.parent.name == "site-packages" and beside.is_dir():
-        return beside
+    here = Path(__file__).resolve().parent
+    if here.parent.name == "site-packages":  # installed: <prefix>/lib/pythonX.Y/site-packages/sph_ros
+        beside = here.parents[3] / "share" / "sph_ros" / "config" / "scenes"
+        if beside.is_dir():
+            return beside
     return here.parent / "config" / "scenes"
 
 

@@ -262,6 +262,11 @@ def test_water_at_rest_settles(water_at_rest):
     assert np.median(speed) < 0.008 and speed.max() < 0.06
 
 
+def depth_error(s):
+    """``metrics.depth_error`` of a solver's particles."""
+    return metrics.depth_error(s.positions, s.scene.tank_size, s.fluid.particle_mass, s.fluid.rest_density)
+
+
 def test_water_at_rest_stands_near_its_rest_depth_with_no_sheet_on_the_floor(water_at_rest):
     """The floor layer rests about half a spacing up, as the lattice it started from. Measured
     after 6 s (2026-12-17): floor layer at 0.0122 m (s/2 = 0.0136), none below s/4, twice the
@@ -277,8 +282,7 @@ def test_water_at_rest_stands_near_its_rest_depth_with_no_sheet_on_the_floor(wat
     floor_layer = round(s.scene.tank_size[0] / s.spacing) * round(s.scene.tank_size[1] / s.spacing)
     assert z[:floor_layer].mean() == pytest.approx(0.5 * s.spacing, rel=0.15)
     assert (z < 0.25 * s.spacing).sum() == 0
-    assert metrics.depth_error(s.positions, s.scene.tank_size, s.fluid.particle_mass,
-                               s.fluid.rest_density) == pytest.approx(0.0, abs=0.02)
+    assert depth_error(s) == pytest.approx(0.0, abs=0.02)
 
 
 def test_the_depth_shortfall_shrinks_with_the_spacing(water_at_rest):
@@ -293,11 +297,8 @@ def test_the_depth_shortfall_shrinks_with_the_spacing(water_at_rest):
     finer = Solver(Setting("finer", {}, 0.5).scene("hydrostatic_3d_water"))
     assert finer.n == 8 * coarse.n * 13 // 12   # 13 layers of twice as many across, against 6
     finer.advance(3.0)
-
-    def error(s):
-        return metrics.depth_error(s.positions, s.scene.tank_size, s.fluid.particle_mass, s.fluid.rest_density)
-    assert -0.01 < error(finer) < 0.0
-    assert error(finer) > 0.7 * error(coarse)
+    assert -0.01 < depth_error(finer) < 0.0
+    assert depth_error(finer) > 0.7 * depth_error(coarse)
     assert np.isfinite(finer.positions).all() and inside_tank(finer) and finer.retries == 0
 
 
