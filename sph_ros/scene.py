@@ -42,7 +42,8 @@ SCHEMA = {
     "time_step": {"mode": str, "dt": float, "cfl_factor": float, "dt_min": float, "max_compression": float},
     "max_particles": int,
     "pressure_solver": str,
-    "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int},
+    "pcisph": {"density_error_target": float, "min_iterations": int, "max_iterations": int, "max_dt": float,
+               "xsph": float},
     "density": str,
     "density_reinit_steps": int,
     "negative_pressure": bool,
@@ -201,9 +202,10 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
     if solver_name not in PRESSURE_SOLVERS:
         raise SceneError(f"{source}: pressure_solver must be one of {PRESSURE_SOLVERS}, got {solver_name!r}")
     pc = PcisphSettings(**data.get("pcisph", {}))
-    if not (0.0 < pc.density_error_target < 1.0 and 1 <= pc.min_iterations <= pc.max_iterations <= 1000):
-        raise SceneError(f"{source}: pcisph needs 0 < density_error_target < 1 and "
-                         f"1 ≤ min_iterations ≤ max_iterations ≤ 1000")
+    if not (0.0 < pc.density_error_target < 1.0 and 1 <= pc.min_iterations <= pc.max_iterations <= 1000
+            and 0.0 <= pc.max_dt < 1.0 and 0.0 <= pc.xsph < 1.0):
+        raise SceneError(f"{source}: pcisph needs 0 < density_error_target < 1, "
+                         f"1 ≤ min_iterations ≤ max_iterations ≤ 1000, 0 ≤ max_dt < 1 s and 0 ≤ xsph < 1")
     density = data.get("density", "summation")
     if density not in DENSITY_METHODS:
         raise SceneError(f"{source}: density must be one of {DENSITY_METHODS}, got {density!r}")
@@ -226,14 +228,17 @@ def load_scene(name_or_path=DEFAULT_SCENE, overrides=None) -> Scene:
         raise SceneError(f"{source}: walls must be one of {WALLS}, got {walls!r}")
     if walls == "volume" and kernel != "cubic_spline":
         raise SceneError(f"{source}: walls: volume is tabulated for kernel: cubic_spline only")
-    if density == "continuity" and solver_name == "dfsph":
-        raise SceneError(f"{source}: density: continuity is WCSPH's; DFSPH sums density and solves for it")
+    if pc.xsph and kernel != "cubic_spline":
+        raise SceneError(f"{source}: pcisph.xsph smooths the cubic spline's PCISPH; kernel {kernel!r} has none")
+    if density == "continuity" and kernel == "cubic_spline":
+        raise SceneError(f"{source}: density: continuity is WCSPH's; the spline's solvers (DFSPH, PCISPH) sum "
+                         f"density and solve for it")
     if not 0.0 <= ts.max_compression < 1.0:
         raise SceneError(f"{source}: time_step.max_compression must be in [0, 1) (0 = off), "
                          f"got {ts.max_compression!r}")
-    if ts.max_compression and (solver_name != "dfsph" or ts.mode != "adaptive"):
-        raise SceneError(f"{source}: time_step.max_compression needs pressure_solver: dfsph and "
-                         f"time_step.mode: adaptive (it shortens DFSPH's adaptive steps)")
+    if ts.max_compression and (solver_name == "wcsph" or ts.mode != "adaptive"):
+        raise SceneError(f"{source}: time_step.max_compression needs pressure_solver: dfsph or pcisph and "
+                         f"time_step.mode: adaptive (it shortens their adaptive steps)")
     df = DfsphSettings(**data.get("dfsph", {}))
     if not (0.0 < df.density_error_target < 0.1 and 0.0 < df.divergence_error_target < 0.1
             and 0.0 <= df.rest_density_error_target <= df.density_error_target

@@ -438,14 +438,15 @@ def fail_first_try(monkeypatch):
     monkeypatch.setattr(solver_module.integration, "motion_extremes", bad_once)
 
 
-@pytest.mark.parametrize("overrides", [
-    {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 30.0}},
-    {"pressure_solver": "pcisph"}], ids=["continuity", "pcisph"])
-def test_redone_step_after_particles_changed_cells(monkeypatch, overrides):
+@pytest.mark.parametrize("scene, overrides", [
+    ("dam_break_2d", {"density": "continuity", "negative_pressure": False, "fluid": {"stiffness": 30.0}}),
+    ("dam_break_2d", {"pressure_solver": "pcisph"}),
+    ("dam_break_2d_water", {"pressure_solver": "pcisph"})], ids=["continuity", "pcisph", "pcisph on the spline"])
+def test_redone_step_after_particles_changed_cells(monkeypatch, scene, overrides):
     """The failed try re-sorted the particles; the redone step must not read that try's
     neighbour lists against rows restored to the old order: it ends exactly where a clean
     step of Δt/4 ends."""
-    clean, redone = (load_solver("dam_break_2d", overrides) for _ in range(2))
+    clean, redone = (load_solver(scene, overrides) for _ in range(2))
     for s in (clean, redone):
         s.advance(0.4)  # the column is collapsing: particles cross cells every step
     ids_before = clean.particle_ids.copy()

@@ -24,3 +24,8 @@ dfsph:
   max_iterations: 100
   relaxation: 1.0                # ω of the density solve's Jacobi steps (1.3: a third fewer at rest, 3× the floor's noise)
   xsph: 0.03                     # XSPH velocity smoothing ε (Monaghan 1989): damps particle-scale motion
+pcisph:                          # PCISPH on the spline, the water's other solver (a live switch away)
+  density_error_target: 0.002    # largest predicted compression, 0.2 % (1 % left the tank at rest at 15–37 mm/s)
+  max_iterations: 100
+  max_dt: 0.004                  # s: from rest its iterations diverged at 8–17 ms steps and retried at 8 ms
+  xsph: 0.03                     # as dfsph.xsph

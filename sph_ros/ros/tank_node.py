@@ -329,7 +329,8 @@ class TankNode(Node):
         d("pressure_solver", scene.pressure_solver, ParameterDescriptor(
             type=text, description="pressure solver: wcsph (p = k(ρ − ρ₀), Müller et al. 2003) or pcisph "
                                    "(Solenthaler & Pajarola 2009) on kernel mueller2003, dfsph (Bender & "
-                                   "Koschier 2015) on cubic_spline; switchable while running within a kernel"))
+                                   "Koschier 2015) or pcisph on cubic_spline; switchable while running "
+                                   "within a kernel"))
         d("mcap_path", "", ParameterDescriptor(
             type=text, read_only=True, description="the .mcap to record (rosbag2-compatible); empty = off"))
         d("mcap_compression", "zstd", ParameterDescriptor(

@@ -47,7 +47,7 @@ from .walls import near_a_wall, wall_density, wall_friction, wall_laplacian
 
 
 @njit(inline="always", cache=True)
-def _factor(rho, gx, gy, gz, squares):
+def factor(rho, gx, gy, gz, squares):
     """α = ρ / (|Σ m ∇W (+ ρ₀ ∇F)|² + Σ |m ∇W|²), 0 for a lone particle (the sums zero)."""
     denominator = gx * gx + gy * gy + gz * gz + squares
     return rho / denominator if denominator > 0.0 else 0.0
@@ -106,8 +106,8 @@ def density_and_factor(position, n, neighbour_list, stride, neighbour_count, h, 
         wall_fraction[i] = f
         rho = density[i] + rest_density * f
         density[i] = rho
-        alpha[i] = _factor(rho, fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
-                           fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
+        alpha[i] = factor(rho, fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
+                          fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
 
 
 @njit(parallel=True, fastmath=FASTMATH, cache=True, nogil=True)
@@ -192,8 +192,8 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
             f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
             rate += rest_density * (f - wall_fraction[i]) / dt
             kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2] = wx, wy, wz
-            a = _factor(density[i], fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
-                        fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
+            a = factor(density[i], fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
+                       fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
         else:
             rate += rest_density * (velocity[i, 0] * wall_gradient[i, 0] + velocity[i, 1] * wall_gradient[i, 1]
                                     + velocity[i, 2] * wall_gradient[i, 2])
@@ -400,15 +400,21 @@ def step(solver, dt):
     s._kappa_dt = dt  # the Δt both Σκ were solved for (the next step's warm start rescales them)
     np.multiply(s._density[:n], s._kappa_density[:n] + s._kappa_divergence[:n], out=s._pressure[:n])
     t4 = time.perf_counter()
-    smoothing = s.scene.dfsph.xsph
-    nonpressure_pass(s, s._accel, smoothing)                                  # a at the new state
-    if smoothing > 0.0:  # and v smoothed (XSPH), in the sort's scratch until now
-        np.copyto(s._velocity[:n], s._scratch3[:n])
-    s.pass_seconds["forces"] += time.perf_counter() - t4
+    accelerations_and_smoothing(s, s.scene.dfsph.xsph)                        # a at the new state, XSPH
     s.pass_seconds["pressure_solve"] += t1 - t0
     s.pass_seconds["divergence_solve"] += t4 - t3
     s.pass_seconds["integrate"] += t2 - t1
     return drift_speed
+
+
+def accelerations_and_smoothing(s, xsph):
+    """The non-pressure accelerations at the state into ``s._accel`` (where the spline's
+    solvers keep them between steps), and with ``xsph`` ε > 0 the velocities XSPH-smoothed."""
+    t0 = time.perf_counter()
+    nonpressure_pass(s, s._accel, xsph)
+    if xsph > 0.0:  # v smoothed, in the sort's scratch until now
+        np.copyto(s._velocity[:s.n], s._scratch3[:s.n])
+    s.pass_seconds["forces"] += time.perf_counter() - t0
 
 
 def nonpressure_pass(s, out, xsph=0.0):

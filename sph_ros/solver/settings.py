@@ -29,11 +29,14 @@ class TimeStepSettings:
 class PcisphSettings:
     """Predictor-corrector iterations (Solenthaler & Pajarola 2009): iterate until the largest
     predicted compression max(ρ*/ρ₀ − 1) is below ``density_error_target``, at least
-    ``min_iterations`` and at most ``max_iterations`` times."""
+    ``min_iterations`` and at most ``max_iterations`` times, with Δt at most ``max_dt`` (s, 0 =
+    only ``time_step.dt``) and, on the cubic spline, DFSPH's XSPH smoothing ``xsph`` ε."""
 
     density_error_target: float = 0.01
     min_iterations: int = 3
     max_iterations: int = 50
+    max_dt: float = 0.0  # s: its Δt cap below time_step.dt (0 = none)
+    xsph: float = 0.0    # XSPH smoothing ε at each step's end (kernel: cubic_spline only)
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,7 @@ DENSITY_METHODS = ("summation", "continuity")
 KERNELS = ("mueller2003", "cubic_spline")   # model.md's Poly6/Spiky/Viscosity, or the M4 spline
 WALLS = ("clamp", "volume")  # clamp: positions only (model.md); volume: the planes also enter the sums
 # what each kernel runs (the others are refused with this reason)
-SOLVERS_OF_KERNEL = {"mueller2003": ("wcsph", "pcisph"), "cubic_spline": ("dfsph",)}
+SOLVERS_OF_KERNEL = {"mueller2003": ("wcsph", "pcisph"), "cubic_spline": ("dfsph", "pcisph")}
 
 
 @dataclass(frozen=True)

@@ -460,9 +460,14 @@ class Solver:
         return float(self._density[:self.n].max()) / self.fluid.rest_density - 1.0 if self.n else 0.0
 
     def set_pressure_solver(self, name):
-        """Switch between ``wcsph`` (model.md's p = k(ρ − ρ₀)) and ``pcisph`` between steps
-        (``check_pressure_solver`` says what is refused)."""
+        """Switch between the pressure solvers of the scene's kernel between steps (Müller's:
+        ``wcsph``, model.md's p = k(ρ − ρ₀), and ``pcisph``; the spline's: ``dfsph`` and
+        ``pcisph``; ``check_pressure_solver`` says what is refused)."""
         check_pressure_solver(self.scene, self.pressure_solver, name, self.max_compression())
+        if name == "dfsph" and self.pressure_solver != "dfsph":
+            self._kappa_density[:self.n] = self._kappa_divergence[:self.n] = 0.0  # no warm start from before
+        elif name != "dfsph":  # no divergence solve to report (/diagnostics, Rerun) until DFSPH runs again
+            self.last_divergence_iterations, self.last_divergence_error = 0, 0.0
         self.pressure_solver = name
         self._allocate(self._capacity)  # PCISPH's arrays, or none of them
         self.evaluate(0.0)
@@ -672,6 +677,7 @@ class Solver:
         ``continuity_dt`` s, 0 keeping it) and pressure at the current positions."""
         t0 = time.perf_counter()
         n, grid = self.n, self.grid
+        cubic_spline = self.scene.kernel == "cubic_spline"
         # the ids' scratch holds the cells until the ids are permuted into it below
         neighbours.sort_by_cell(self._position, n, grid, self._scratch_ids, self._cell_start, self._order)
         rows = [("_position", "_scratch3"), ("_velocity", "_scratch3"), ("_accel", "_scratch3"),
@@ -680,6 +686,8 @@ class Solver:
             rows.append(("_drift_velocity", "_scratch3"))
         if self.pressure_solver == "dfsph":  # the warm starts follow their particles
             rows += [("_kappa_density", "_scratch1"), ("_kappa_divergence", "_scratch1")]
+        elif cubic_spline and self.pressure_solver == "pcisph":  # its solved p, the state's output pressure
+            rows.append(("_pressure", "_scratch1"))
         for name, scratch in rows:
             source, target = getattr(self, name), getattr(self, scratch)
             neighbours.permute_rows(source, self._order, n, target)
@@ -687,7 +695,6 @@ class Solver:
             setattr(self, scratch, source)
         t1 = time.perf_counter()
         fl, kc = self.fluid, kernel_constants(self.dim, self.fluid.support_radius)
-        cubic_spline = self.scene.kernel == "cubic_spline"
         if not self.continuity_density:
             continuity_dt, reinit = 0.0, -np.inf  # summation: the kernel sum everywhere
         else:
@@ -748,7 +755,7 @@ class Solver:
         whether those terms are applied (default: the scene's ``uses_*``), ``forcing`` whether gravity
         and the user's forces act."""
         t0 = time.perf_counter()
-        if self.pressure_solver == "dfsph":  # the cubic spline's non-pressure accelerations
+        if self.scene.kernel == "cubic_spline":  # the spline's non-pressure accelerations (no pressure term)
             dfsph.nonpressure_pass(self, out)
             self.pass_seconds["forces"] += time.perf_counter() - t0
             return
@@ -769,12 +776,14 @@ class Solver:
         With PCISPH there is no equation of state (no sound speed in the CFL limit) and the
         force limit uses the non-pressure accelerations: the pressure is solved for."""
         incompressible = self.pressure_solver in INCOMPRESSIBLE
-        accel = self._accel_np if self.pressure_solver == "pcisph" else self._accel  # DFSPH keeps a_np there
+        spline = self.scene.kernel == "cubic_spline"
+        # the non-pressure accelerations: in _accel on the spline (kept at the state), PCISPH's own on Müller's
+        accel = self._accel_np if self.pressure_solver == "pcisph" and not spline else self._accel
         vmax, amax, _ = integration.motion_extremes(self._velocity, accel, self.n)
         nu = self.applied_terms()[0] / self.fluid.rest_density
         stiffness = 0.0 if incompressible else self.fluid.stiffness
-        # DFSPH's CFL is on the particle spacing (Bender & Koschier: λ d/|v|max, d the diameter)
-        length = self.spacing if self.pressure_solver == "dfsph" else self.fluid.support_radius
+        # on the spline the CFL is on the particle spacing (Bender & Koschier: λ d/|v|max, d the diameter)
+        length = self.spacing if spline else self.fluid.support_radius
         dt = integration.stable_time_step(self.fluid.support_radius, stiffness, nu, vmax, amax,
                                           self.scene.time_step.cfl_factor, cfl_length=length)
         omega = math.hypot(*self.forcing.angular_velocity)
@@ -785,6 +794,8 @@ class Solver:
         if ts.mode == "fixed":
             return ts.dt
         dt = min(ts.dt, self.stable_time_step() * self._dt_scale)
+        if self.pressure_solver == "pcisph" and self.scene.pcisph.max_dt:
+            dt = min(dt, self.scene.pcisph.max_dt)
         if dt < ts.dt_min:
             self.dt_floor_hits += 1
             return ts.dt_min
@@ -820,6 +831,9 @@ class Solver:
             failure, compression = self._try_step(dt)
             shorter = self._shorter_for_compression(dt, compression, shortened) if failure is None else None
             if failure is None and shorter is None:
+                if retries and self.scene.time_step.max_compression and self.pressure_solver in INCOMPRESSIBLE:
+                    # the next steps start from the Δt that held and grow back (``_shorter_for_compression``)
+                    self._dt_scale = max(DT_SCALE_MIN, min(self._dt_scale, dt / self.stable_time_step()))
                 self.external_impulse += dt * external
                 self.time += dt
                 self.steps += 1
@@ -857,7 +871,7 @@ class Solver:
         towards COMPRESSION_AIM × the limit."""
         ts = self.scene.time_step
         limit = ts.max_compression
-        if not limit or self.pressure_solver != "dfsph":
+        if not limit or self.pressure_solver not in INCOMPRESSIBLE:
             return None
         factor = min(DT_SCALE_GROWTH, max(DT_SCALE_SHRINK, COMPRESSION_AIM * limit / max(compression, 1e-12)))
         self._dt_scale = min(1.0, max(DT_SCALE_MIN, self._dt_scale * factor))
