@@ -78,6 +78,7 @@ def sweep(quick, with_pcisph=True, stiffness=(3.0, 30.0, 300.0), water_spacings=
     for r in () if quick else water_spacings:
         out.append(Setting(f"DFSPH water spacing×{r:g}", water_overrides(), r, water=True))
     if with_pcisph:
+        out.append(Setting("PCISPH water", {**water_overrides(), "pressure_solver": "pcisph"}, water=True))
         pcisph = {"pressure_solver": "pcisph", "time_step": {"dt": 0.005}}
         out.append(Setting("PCISPH 1%", pcisph))
         if not quick:

@@ -136,10 +136,12 @@ def write_markdown(report, out):
               "continuity_density`). Negative pressure adds a second source: a free surface's kernel sum "
               "falls short of ρ₀, so at rest it holds elastic energy ∝ k that the tension releases as "
               "motion (`negative_pressure: false` clamps p ≥ 0).", "",
-              "PCISPH sums density with Poly6 and pushes with Spiky's gradient, the same pair: it holds "
-              "the density target, but over longer runs it gains energy too (PCISPH dam break row) and "
-              "the sloshing layer, settling from rest, blows up from the floor; a smaller Δt does not "
-              "help. Use it for short transients only.", "",
+              "PCISPH on the thesis scenes' kernels sums density with Poly6 and pushes with Spiky's "
+              "gradient, the same pair: it holds the density target, but over longer runs it gains "
+              "energy too (PCISPH dam break row) and the sloshing layer, settling from rest, blows up "
+              "from the floor; a smaller Δt does not help. Use it there for short transients only. On "
+              "the water's cubic spline, with the walls in the sums (the PCISPH water rows), one kernel "
+              "serves both and it is stable.", "",
               "## Cost of each pass, per scene", "",
               "| scene | particles | viscosity | surface tension | sort | density | forces | integrate |",
               "|---|---|---|---|---|---|---|---|"]

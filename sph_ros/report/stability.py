@@ -101,21 +101,24 @@ def stability_cases(quick):
     return cases + water_stability_cases(quick)
 
 
-def switch_cases(quick):
-    """Live switches between the solvers that share a kernel, in the middle of a dam break
-    (0.2 s in); a switch the solver refuses (PCISPH onto a state compressed beyond what it
-    takes over) leaves the run as it was, and either way the run must stay sound."""
-    def switch_to(name):
-        tried = []
+def switch_to(name):
+    """A ``during`` that switches the pressure solver to ``name`` once, 0.2 s in; a refused
+    switch (PCISPH onto a state compressed beyond what it takes over) leaves the run as it was."""
+    tried = []
 
-        def during(s):
-            if s.time >= 0.2 and not tried:
-                tried.append(s.time)
-                try:
-                    s.set_pressure_solver(name)
-                except ValueError:
-                    pass
-        return during
+    def during(s):
+        if s.time >= 0.2 and not tried:
+            tried.append(s.time)
+            try:
+                s.set_pressure_solver(name)
+            except ValueError:
+                pass
+    return during
+
+
+def switch_cases(quick):
+    """Live switches between the solvers that share Müller's kernels, in the middle of a dam
+    break (0.2 s in); either way the run must stay sound."""
     duration = 0.6 if quick else 2.0
     # not promised: the switch is taken and runs, but PCISPH then gains energy in the dam break
     # as it does from the start (the PCISPH dam break row): +145 % in 0.6 s, +170 % in 2 s
@@ -133,6 +136,12 @@ def water_stability_cases(quick):
     water dam break: all promised."""
     water, short = "dam_break_2d_water", 0.5 if quick else 2.0
     cases = [StabilityCase("DFSPH water dam break", water, {}, short, True)]
+    # the spline's other solver, and live switches between the two in the collapse
+    cases += [StabilityCase("PCISPH water dam break", water, {"pressure_solver": "pcisph"}, short, True),
+              StabilityCase("live switch DFSPH → PCISPH at 0.2 s (water)", water, {}, short, True,
+                            during=switch_to("pcisph")),
+              StabilityCase("live switch PCISPH → DFSPH at 0.2 s (water)", water, {"pressure_solver": "pcisph"},
+                            short, True, during=switch_to("dfsph"))]
     cases += [StabilityCase(f"DFSPH μ={mu:g} Pa·s (100×)", water, {"fluid": {"viscosity": mu}}, short, True)
               for mu in (1.0,)]
     # energy not judged: at 100× the block pulls itself round and the surface energy it gives up
