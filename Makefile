@@ -20,10 +20,12 @@ $(STAMP): requirements.txt
 
 # Numba keys a cached function on its own file only: a kernel inlined from another module
 # that changed would be served stale, so a rebuild starts the installed cache afresh, then
-# fills it with the default scene's kernels (a first step of it), so that the node's first
-# start does not wait for them. The installed executables run from an unsourced shell too (as
-# the acceptance probes start them): their interpreter, the venv's, finds the installed
-# package through a .pth file, and the package its scenes in the install's share folder
+# fills it with the default scene's kernels (a first step of it, and one under PCISPH, its live
+# alternative: compiled on the first switch, they froze the node for tens of seconds), so that
+# the node's first start and first switch do not wait for them. The installed executables run
+# from an unsourced shell too (as the acceptance probes start them): their interpreter, the
+# venv's, finds the installed package through a .pth file, and the package its scenes in the
+# install's share folder
 $(BUILD_STAMP): $(STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && colcon --log-base log build
 	$(PY) -c 'import pathlib, sys, sysconfig; v = "python%d.%d" % sys.version_info[:2]; \
@@ -31,7 +33,8 @@ $(BUILD_STAMP): $(STAMP) $(SOURCES)
 	  str(pathlib.Path("install/sph_ros/lib", v, "site-packages").resolve()) + "\n")'
 	find install -name '*.nbi' -delete -o -name '*.nbc' -delete
 	source $(VENV)/bin/activate && source install/setup.bash && \
-	  install/sph_ros/lib/sph_ros/simulate --seconds 0.001 --report-every 0.001
+	  install/sph_ros/lib/sph_ros/simulate --seconds 0.001 --report-every 0.001 && \
+	  install/sph_ros/lib/sph_ros/simulate --seconds 0.001 --report-every 0.001 --pressure-solver pcisph
 	touch $@
 
 build: $(BUILD_STAMP)

@@ -1,6 +1,7 @@
 """Run a scene headless for a while and print what happened (no ROS needed).
 
     simulate --scene dam_break_3d --seconds 3
+    simulate --pressure-solver pcisph --seconds 3    # the default scene under its other solver
 """
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import argparse
 import sys
 import time
 
-from .scene import DEFAULT_SCENE, available_scenes, load_solver
+from .scene import DEFAULT_SCENE, SceneError, available_scenes, load_solver
 
 
 def main(argv=None):
@@ -16,10 +17,16 @@ def main(argv=None):
     p.add_argument("--scene", default=DEFAULT_SCENE, help=f"name ({', '.join(available_scenes())}) or YAML path")
     p.add_argument("--seconds", type=float, default=3.0, help="simulated seconds")
     p.add_argument("--report-every", type=float, default=0.5, help="simulated seconds between lines")
+    p.add_argument("--pressure-solver", help="in place of the scene's (one its kernel runs: "
+                                             "wcsph or pcisph on mueller2003, dfsph or pcisph on cubic_spline)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
-    solver = load_solver(args.scene)
-    print(f"scene {solver.scene.name} ({solver.dim}D): {solver.n} particles, tank {solver.scene.tank_size} m, "
+    try:
+        solver = load_solver(args.scene, {"pressure_solver": args.pressure_solver} if args.pressure_solver else None)
+    except SceneError as exc:
+        p.error(str(exc))  # the key and the file at fault, exit status 2
+    print(f"scene {solver.scene.name} ({solver.dim}D, {solver.pressure_solver} on {solver.scene.kernel}): "
+          f"{solver.n} particles, tank {solver.scene.tank_size} m, "
           f"ready in {time.perf_counter() - t0:.1f} s (first run compiles; later runs use the Numba cache)")
     wall0 = time.perf_counter()
     while solver.time < args.seconds - 1e-9:
