@@ -27,18 +27,36 @@ from .cubic_spline import cubic, cubic_constant, cubic_gradient_factor
 SAMPLES = 1025   # table points over [0, h]
 FRACTION, AREA, LAPLACIAN, FRICTION_NORMAL, FRICTION_TANGENTIAL = range(5)  # rows of wall_table
 EPS = 0.01       # the viscosity term's 0.01 h² regulariser
-# Contact: closer than half a spacing a particle overlaps the wall's first layer; the wall's
-# density fraction then grows by CONTACT (1 − 2d/s)² on top of the lattice's F. The lattice
-# alone supports a particle too weakly there: its own pressure acts on the wall once
-# ((κ_i/ρ_i) ρ₀ ∇F, the energy-consistent form; mirrored, 2×, it gained energy: KE 0.3 → 10 J
-# in 2 s at rest) while the fluid above pushes it with (κ_i + κ_j), so the floor layer of
-# water at rest sank to d = 0.003 m (s/2 = 0.0136) and the layer stood 3.6 % short. Measured
-# (hydrostatic_3d_water, 3 s; the 2D water block dropped from twice its height):
+# Contact: closer than CONTACT_REACH s to a wall a particle overlaps the wall's first layer (at
+# s/2 behind the plane); the wall's density fraction then grows by CONTACT (1 − d/(CONTACT_REACH
+# s))² on top of the lattice's F. The lattice alone supports a particle too weakly there: its own
+# pressure acts on the wall once ((κ_i/ρ_i) ρ₀ ∇F, the energy-consistent form; mirrored, 2×, it
+# gained energy: KE 0.3 → 10 J in 2 s at rest) while the fluid above pushes it with (κ_i + κ_j),
+# so the floor layer of water at rest sank to d = 0.003 m (s/2 = 0.0136) and the layer stood
+# 3.6 % short. Measured (hydrostatic_3d_water, 3 s; the 2D water block dropped from twice its
+# height), reach 0.5:
 #   CONTACT 0    floor layer at 0.003 m, 3.6 % short, no energy gain
 #   CONTACT 0.5  floor layer at 0.012 m, 1.4 % short, no energy gain
 #   CONTACT 1.5  floor layer at 0.013 m, 1.0 % short, +47 % energy at the impact (none with
 #                a velocity CFL of 0.3 instead of 0.4: the contact is too stiff for the step)
+# and CONTACT 0.5 with the reach (twice the mean height against the rest depth, 6 s; energy
+# above its start; PCISPH the same scene with pressure_solver: pcisph):
+#   reach 0.5   DFSPH −1.49 % (−0.82 % at half the spacing), PCISPH −1.59 %, no gain
+#   reach 0.55  DFSPH −0.74 % (−0.47 % at half the spacing), PCISPH −0.84 %, +0.2 % at the start
+#   reach 0.6   DFSPH +0.09 % (−0.06 % at half the spacing), +1.2 % at the start (the initial
+#               lattice at s/2 sits inside the contact); PCISPH diverged in its first step
+# The settled 3D dam break (10 s) stood −1.62 / −0.92 / −0.17 % short for the three, none
+# gaining energy.
 CONTACT = 0.5
+CONTACT_REACH = 0.55  # × the spacing s
+
+
+def contact_fraction(d, spacing):
+    """The contact term's share of a wall's density fraction at distance ``d`` (m) from it,
+    CONTACT (1 − d/(CONTACT_REACH s))² closer than CONTACT_REACH s, and its −d/dd (1/m)."""
+    reach = CONTACT_REACH * spacing
+    overlap = np.clip(1.0 - np.asarray(d, float) / reach, 0.0, None)
+    return CONTACT * overlap ** 2, 2.0 * CONTACT * overlap / reach
 
 
 @njit(cache=True)
@@ -70,7 +88,7 @@ def _wall_lattice(d, h, sigma, dim, spacing, volume):
 
 def wall_table(dim, h, spacing, particle_mass, rest_density, samples=SAMPLES):
     """Rows FRACTION, AREA, LAPLACIAN, FRICTION_NORMAL, FRICTION_TANGENTIAL at d = k h/(samples
-    − 1): F(d) (with the ``CONTACT`` term below s/2); A(d) = −F'(d); the lattice's F''(d);
+    − 1): F(d) (with the ``CONTACT`` term below ``CONTACT_REACH`` s); A(d) = −F'(d); the lattice's F''(d);
     and the viscosity tensor's normal and tangential parts Tn, Tt (1/m², Σ V g x⊗x/(r² +
     εh²), so that a wall at rest adds 2(dim + 2) ν (Tn (v·n) n + Tt v_t) to a particle's
     acceleration). The wall is the fluid's own rest lattice continued behind the plane (V =
@@ -83,10 +101,8 @@ def wall_table(dim, h, spacing, particle_mass, rest_density, samples=SAMPLES):
     rows = np.array([_wall_lattice(x, h, sigma, dim, spacing, particle_mass / rest_density) for x in d])
     area = rows[:, 1]
     laplacian = -np.gradient(area, d[1] - d[0])  # of the lattice alone: the colour field sees no contact term
-    overlap = np.clip(1.0 - d / (0.5 * spacing), 0.0, None)
-    fraction = rows[:, 0] + CONTACT * overlap ** 2
-    area = area + 2.0 * CONTACT * overlap / (0.5 * spacing)
-    return np.stack([fraction, area, laplacian, rows[:, 2], rows[:, 3]])
+    contact, contact_area = contact_fraction(d, spacing)
+    return np.stack([rows[:, 0] + contact, area + contact_area, laplacian, rows[:, 2], rows[:, 3]])
 
 
 EDGE_SAMPLES = 129     # per distance, for the region behind two walls
