@@ -154,7 +154,7 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
     they are taken at the predicted position x* = x + Δt v* instead: ρ₀ (F(x*) − F(x))/Δt,
     with ∇F(x*) into ``kick_gradient`` (the kick's wall term) and α at x*,
     ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²). A particle moving at 3 m/s crosses the walls'
-    contact term (``walls.CONTACT``, ``walls.CONTACT_REACH`` = 0.55 spacing deep) within one step, where the gradient
+    contact term (``walls.CONTACT``, half a spacing deep) within one step, where the gradient
     at x does not see it (+95 % compression in the 2D dam break).
 
     With ``correct`` (the density solve, once converged: ``CORRECTIONS``) ρ* first takes what

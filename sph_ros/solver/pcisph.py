@@ -161,7 +161,7 @@ def correct_pressure_spline(predicted, n, neighbour_list, stride, neighbour_coun
     Where this differs from the paper, and why (the hydrostatic tank from rest): α*_i takes the
     walls at x*, ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²), and so does the force's wall term,
     as DFSPH's density solve does: with both at x_t the corner particle's pressure grew with
-    each iteration and drove it into the corner (its walls' contact term, 0.55 spacing deep,
+    each iteration and drove it into the corner (its walls' contact term, half a spacing deep,
     is far stiffer than the gradient at x_t says). Pressures only grow within a step (the error
     is clamped at 0, as in SPlisHSPlasH's PCISPH): with Solenthaler's signed update,
     p ← max(0, p + δ (ρ* − ρ₀)), the iterations oscillated and diverged at 8–17 ms steps."""

@@ -40,15 +40,17 @@ EPS = 0.01       # the viscosity term's 0.01 h² regulariser
 #   CONTACT 1.5  floor layer at 0.013 m, 1.0 % short, +47 % energy at the impact (none with
 #                a velocity CFL of 0.3 instead of 0.4: the contact is too stiff for the step)
 # and CONTACT 0.5 with the reach (twice the mean height against the rest depth, 6 s; energy
-# above its start; PCISPH the same scene with pressure_solver: pcisph):
+# above its start; PCISPH the same scene with pressure_solver: pcisph; 2026-12-22):
 #   reach 0.5   DFSPH −1.49 % (−0.82 % at half the spacing), PCISPH −1.59 %, no gain
 #   reach 0.55  DFSPH −0.74 % (−0.47 % at half the spacing), PCISPH −0.84 %, +0.2 % at the start
 #   reach 0.6   DFSPH +0.09 % (−0.06 % at half the spacing), +1.2 % at the start (the initial
 #               lattice at s/2 sits inside the contact); PCISPH diverged in its first step
-# The settled 3D dam break (10 s) stood −1.62 / −0.92 / −0.17 % short for the three, none
-# gaining energy.
+# 0.5 is kept: reaching 0.55 the small-amplitude sloshing of slosh_2d_water ran 4.9–6.0 %
+# short of linear theory against 3.2–3.8 % (test_frame's IMU step; its test allows 5 %; the
+# cause of the water model's short sloshing period is not known, docs/measurements.md). The
+# depth matters less to a robot carrying the tank than its sloshing period does.
 CONTACT = 0.5
-CONTACT_REACH = 0.55  # × the spacing s
+CONTACT_REACH = 0.5  # × the spacing s: one spacing from the wall's first layer of sites
 
 
 def contact_fraction(d, spacing):
