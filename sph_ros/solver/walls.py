@@ -53,13 +53,6 @@ CONTACT = 0.5
 CONTACT_REACH = 0.5  # × the spacing s: one spacing from the wall's first layer of sites
 
 
-def contact_fraction(d, spacing):
-    """The contact term's share of a wall's density fraction at distance ``d`` (m) from it,
-    CONTACT (1 − d/(CONTACT_REACH s))² closer than CONTACT_REACH s, and its −d/dd (1/m)."""
-    reach = CONTACT_REACH * spacing
-    overlap = np.clip(1.0 - np.asarray(d, float) / reach, 0.0, None)
-    return CONTACT * overlap ** 2, 2.0 * CONTACT * overlap / reach
-
 
 @njit(cache=True)
 def _wall_lattice(d, h, sigma, dim, spacing, volume):
@@ -103,8 +96,11 @@ def wall_table(dim, h, spacing, particle_mass, rest_density, samples=SAMPLES):
     rows = np.array([_wall_lattice(x, h, sigma, dim, spacing, particle_mass / rest_density) for x in d])
     area = rows[:, 1]
     laplacian = -np.gradient(area, d[1] - d[0])  # of the lattice alone: the colour field sees no contact term
-    contact, contact_area = contact_fraction(d, spacing)
-    return np.stack([rows[:, 0] + contact, area + contact_area, laplacian, rows[:, 2], rows[:, 3]])
+    reach = CONTACT_REACH * spacing
+    overlap = np.clip(1.0 - d / reach, 0.0, None)
+    fraction = rows[:, 0] + CONTACT * overlap ** 2
+    area = area + 2.0 * CONTACT * overlap / reach
+    return np.stack([fraction, area, laplacian, rows[:, 2], rows[:, 3]])
 
 
 EDGE_SAMPLES = 129     # per distance, for the region behind two walls
