@@ -5,6 +5,7 @@ Plain numpy functions of particle data, shared by the tests and the report.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -87,26 +88,46 @@ def depth_error(positions, tank_size, particle_mass, rest_density):
     return float(2.0 * positions[:, 2].mean() / depth - 1.0)
 
 
-def oscillation_period(t, x):
-    """Mean period of a signal from its upward crossings of its mean (linear interpolation)."""
-    t, x = np.asarray(t, float), np.asarray(x, float) - np.mean(x)
-    up = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
-    crossings = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])
-    return float(np.mean(np.diff(crossings))) if len(crossings) >= 2 else math.nan
+class Oscillation(NamedTuple):
+    """A fitted free oscillation: period (s), amplitude decay rate γ (1/s), amplitude at the
+    first sample (the signal's unit), and the share of the signal's variance about its straight
+    line that the swing explains (1: all of it; near 0: scatter with no swing in it)."""
+
+    period: float
+    decay_rate: float
+    amplitude: float
+    explained: float
 
 
-def dominant_period(t, x, shortest, longest, samples=400):
-    """Period (s) of the sinusoid (on a straight line) that fits x(t) best in least squares,
-    searched between ``shortest`` and ``longest`` s in ``samples`` geometric steps: unlike mean
-    crossings, scatter on the signal does not add crossings that shorten it."""
+def _oscillation_residual(t, x, period, decay_rate):
+    """(residual, amplitude) of e^(−γt)(a sin ωt + b cos ωt) + c + d t fitted to x(t)."""
+    w, envelope = 2.0 * math.pi / period, np.exp(-decay_rate * t)
+    basis = np.column_stack([envelope * np.sin(w * t), envelope * np.cos(w * t), np.ones_like(t), t - t.mean()])
+    coefficients = np.linalg.lstsq(basis, x, rcond=None)[0]
+    return float(np.sum((basis @ coefficients - x) ** 2)), math.hypot(coefficients[0], coefficients[1])
+
+
+def damped_oscillation(t, x, shortest, longest, samples=200, decay_samples=21):
+    """The decaying sinusoid on a straight line, e^(−γt)(a sin ωt + b cos ωt) + c + d t, that
+    fits x(t) best in least squares: the period searched between ``shortest`` and ``longest``
+    s in ``samples`` geometric steps, γ from 0 to 10 e-folds over the record in
+    ``decay_samples``, then both refined around the best pair. Unlike mean crossings, scatter
+    on the signal does not add crossings that shorten the period, and the swing's decay does
+    not leave its last periods, all scatter, to count as much as its first."""
     t, x = np.asarray(t, float), np.asarray(x, float)
-    best = (math.inf, math.nan)
-    for period in np.geomspace(shortest, longest, samples):
-        w = 2.0 * math.pi / period
-        basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t), t - t.mean()])
-        coefficients = np.linalg.lstsq(basis, x, rcond=None)[0]
-        best = min(best, (float(np.sum((basis @ coefficients - x) ** 2)), float(period)))
-    return best[1]
+    t = t - t[0]
+    periods = np.geomspace(shortest, longest, samples)
+    decays = np.linspace(0.0, 10.0 / max(t[-1], 1e-12), decay_samples)
+    for _ in range(3):  # the grid, then twice a finer one around its best point
+        best = min((_oscillation_residual(t, x, p, g)[0], p, g) for p in periods for g in decays)
+        _, period, decay = best
+        step_p, step_g = periods[1] / periods[0], decays[1] - decays[0]
+        periods = np.geomspace(period / step_p, period * step_p, 21)
+        decays = np.linspace(max(0.0, decay - step_g), decay + step_g, 11)
+    residual, amplitude = _oscillation_residual(t, x, period, decay)
+    line = np.column_stack([np.ones_like(t), t])
+    about_line = float(np.sum((x - line @ np.linalg.lstsq(line, x, rcond=None)[0]) ** 2))
+    return Oscillation(float(period), float(decay), amplitude, 1.0 - residual / about_line if about_line > 0.0 else 0.0)
 
 
 def standing_wave_period(length, depth, g):

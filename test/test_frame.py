@@ -115,9 +115,9 @@ def test_a_step_in_acceleration_sloshes_at_the_first_mode_and_loads_the_tank(slo
     theory = metrics.standing_wave_period(s.scene.tank_size[0], depth, g)
     s.set_frame_motion((0.5, 0.0, g))
     small = run(s, 3.2 * theory)
-    # a sinusoid fitted to the load: the particles' scatter (tens of N a period) crosses the
-    # mean too often for mean crossings to time the 1.3 s swing
-    period = metrics.dominant_period(small[:, 0], small[:, 1], 0.3 * theory, 3.0 * theory)
+    # a decaying sinusoid fitted to the load: the particles' scatter (tens of N a period)
+    # crosses the mean too often for mean crossings to time the 1.3 s swing
+    period = metrics.damped_oscillation(small[:, 0], small[:, 1], 0.3 * theory, 3.0 * theory).period
     assert period == pytest.approx(theory, rel=0.05)
     assert small[:, 1].mean() == pytest.approx(-0.5 * mass, rel=0.1)
 

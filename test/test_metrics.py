@@ -52,20 +52,37 @@ def test_dimensionless_front():
     assert T[0] == pytest.approx(0.5 * math.sqrt(2 * 9.82 / 0.2)) and Z[0] == pytest.approx(2.0)
 
 
-def test_dominant_period_of_a_scattered_drifting_sine():
-    """Scatter as large as half the swing adds mean crossings (their period comes out short);
-    the least-squares sinusoid on a line still finds 1.3 s."""
-    t = np.arange(0, 4.2, 1 / 60)
+def test_damped_oscillation_of_a_scattered_drifting_decaying_sine():
+    """Scatter as large as half the swing, a drift, and a swing that decays e-fold in 2 s (its
+    last periods smaller than the scatter): the fit still finds the 1.3 s period, the decay,
+    the first amplitude and the swing's share of the variance."""
+    t = np.arange(0, 8.0, 1 / 60)
     rng = np.random.default_rng(2)
-    x = -140 + 60 * np.sin(2 * np.pi * t / 1.3 + 0.4) + 5 * t + rng.normal(0, 30, len(t))
-    assert metrics.oscillation_period(t, x) < 1.0
-    assert metrics.dominant_period(t, x, 0.4, 4.0) == pytest.approx(1.3, rel=0.02)
+    x = -140 + 60 * np.exp(-0.5 * t) * np.sin(2 * np.pi * t / 1.3 + 0.4) + 5 * t + rng.normal(0, 30, len(t))
+    fit = metrics.damped_oscillation(t, x, 0.4, 4.0)
+    assert fit.period == pytest.approx(1.3, rel=0.02)
+    assert fit.decay_rate == pytest.approx(0.5, rel=0.25)
+    assert fit.amplitude == pytest.approx(60, rel=0.15)
+    # the swing's mean square, 60² (1 − e^(−8)) / (4 · 0.5 · 8) = 225, against the scatter's 900
+    assert fit.explained == pytest.approx(225 / 1125, abs=0.05)
 
 
-def test_oscillation_period_of_a_sine():
-    t = np.linspace(0, 10, 4001)
-    assert metrics.oscillation_period(t, 3 + np.sin(2 * np.pi * t / 1.3)) == pytest.approx(1.3, rel=1e-4)
-    assert math.isnan(metrics.oscillation_period(t[:10], t[:10]))
+def test_damped_oscillation_of_scatter_explains_little():
+    """White scatter on a line has no swing: the best sinusoid explains a few per cent of it."""
+    t = np.arange(0, 8.0, 1 / 60)
+    x = 2.0 * t + np.random.default_rng(3).normal(0, 1, len(t))
+    assert metrics.damped_oscillation(t, x, 0.4, 4.0).explained < 0.1
+
+
+def test_damped_oscillation_of_a_clean_sine():
+    """An undamped sine offset from zero, with its record starting late: its period to 0.05 %,
+    no decay and its amplitude."""
+    t = np.linspace(3.0, 13.0, 4001)
+    fit = metrics.damped_oscillation(t, 3 + 2 * np.sin(2 * np.pi * t / 1.3), 0.4, 4.0)
+    assert fit.period == pytest.approx(1.3, rel=5e-4)
+    assert fit.decay_rate == pytest.approx(0.0, abs=1e-3)
+    assert fit.amplitude == pytest.approx(2.0, rel=1e-3)
+    assert fit.explained > 0.9999
 
 
 def test_standing_wave_period_limits():

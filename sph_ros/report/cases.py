@@ -182,11 +182,17 @@ def dam_break(setting, quick, scene_name, out_dir, budget_s):
 
 SLOSH_SETTLE = (6, 0.25)   # damped relaxation to rest: 6 times, run 0.25 s and stop every particle
 SLOSH_PUSH = (0.5, 0.3)    # m/s² for s: small, so that the wave stays near linear (amplitude ≈ 1 cm)
+# least share of the centre of mass's motion the fitted swing must explain for its period to
+# count (measured: the water's rows 0.99–1.00, the continuity rows 0.98–0.99, model.md's
+# density at k = 300, which boils, 0.09–0.25)
+SLOSH_EXPLAINED = 0.9
 
 
 def sloshing(setting, quick, budget_s):
     """Settle the layer at rest, push it sideways briefly, then time the free oscillation of
-    the centre of mass, whose slowest component is the first standing-wave mode."""
+    the centre of mass, whose slowest component is the first standing-wave mode: the period,
+    the decay rate and the first amplitude of the decaying sinusoid that fits it best
+    (``metrics.damped_oscillation``)."""
     s = Solver(setting.scene(CASE_SCENES["sloshing_2d"]))
     times, interval = SLOSH_SETTLE
     wall = 0.0
@@ -202,8 +208,16 @@ def sloshing(setting, quick, budget_s):
                     lambda sol: (t.append(sol.time), com.append(sol.positions[:, 0].mean())), budget_s - wall)
     depth = float(s.n * s.fluid.particle_mass / (s.fluid.rest_density * s.scene.tank_size[0]))
     expected = metrics.standing_wave_period(s.scene.tank_size[0], depth, gravity(s))
-    period = metrics.oscillation_period(t, com)
-    return {"error": abs(period - expected) / expected, "period_s": period, "theory_period_s": expected,
+    swing = metrics.damped_oscillation(t, com, 0.5 * expected, 2.0 * expected)
+    error = abs(swing.period - expected) / expected
+    why = {}
+    if swing.explained < SLOSH_EXPLAINED:  # a period fitted to scatter is no measurement
+        error = math.nan
+        why = {"why": f"no clean swing: the fitted one explains {100 * swing.explained:.0f} % of the centre of "
+                      f"mass's motion about its line (T {swing.period:.3f} s, {1000 * swing.amplitude:.1f} mm)"}
+    return {**why, "error": error, "period_s": swing.period, "theory_period_s": expected,
+            "decay_rate_per_s": swing.decay_rate, "com_amplitude_m": swing.amplitude,
+            "swing_explained": swing.explained,
             "depth_m": depth, "particles": s.n, "cost_s_per_sim_s": wall / s.time, "steps": s.steps,
             "t": t, "com_x": com}
 

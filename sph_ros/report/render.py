@@ -84,7 +84,8 @@ def row_note(case, r):
         return (f"max |ρ/ρ₀−1| {r['max_abs_density_error']:.3f}, max compression {r['max_compression']:.4f}, "
                 f"KE {r['residual_kinetic_energy_j']:.2e} J, depth {100 * r['depth_error']:+.2f} % of N m/(ρ₀ A)")
     if case == "sloshing_2d":
-        return f"T = {r['period_s']:.4f} s vs {r['theory_period_s']:.4f} s"
+        return (f"T = {r['period_s']:.4f} s vs {r['theory_period_s']:.4f} s, decay {r['decay_rate_per_s']:.2f}/s "
+                f"from {1000 * r['com_amplitude_m']:.1f} mm")
     return (f"a = {r['a_m']:.3f} m, H = {r['H_m']:.3f} m, {r['points_compared']} points, "
             f"front speed dZ/dT over T = {r['front_speed_window'][0]:g}–{r['front_speed_window'][1]:.1f} "
             f"{r['front_speed']:.2f} "
