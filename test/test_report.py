@@ -5,9 +5,10 @@ machine, with margin; figures as quick / full. Hydrostatic mean profile error, W
 k = 200: 0.061 / 0.038 → < 0.10. Dam-break front RMS in Z = x/a against Martin & Moyce,
 k = 30: 2D 0.38 / 0.50 → < 0.7 and 3D 0.28 / 0.31 → < 0.6 with model.md's density; 2D
 0.10 / 0.12 → < 0.25 and 3D 0.17 / 0.17 → < 0.35 with the continuity density. Sloshing
-period with the continuity density, k = 30: 3.1 % / 3.7 % → < 8 % (model.md's form is not
-held to a figure there: at k = 30 it boils, 4.6 % / 24.5 %, and its period moves with
-rounding)."""
+period with the continuity density, k = 30: 3.0 % / 4.1 % → < 8 % (the fitted decaying swing,
+2026-12-22; by mean crossings 3.1 % / 3.7 %); model.md's form is not held to a figure there:
+at k = 30 it boils, and the fitted swing explains 63 % of its motion, too little for the
+report to give it a period."""
 import json
 import subprocess
 
@@ -25,7 +26,7 @@ TOLERANCE = {("hydrostatic_3d", "WCSPH k=200 adaptive"): 0.10,
              ("sloshing_2d", CONTINUITY): 0.08,
              # the water model (DFSPH, cubic spline, walls in the sums), quick runs 2026-12-14:
              # profile 0.020 and 0.045 (after 1.5 s the layer still sways), fronts 0.16 (2D)
-             # and 0.30 (3D), period 2.3 %
+             # and 0.30 (3D), period 2.3 % (1.6 % by the fitted decaying swing, 2026-12-22)
              ("hydrostatic_3d", WATER): 0.08,
              ("dam_break_2d", WATER): 0.3,
              ("dam_break_3d", WATER): 0.5,
