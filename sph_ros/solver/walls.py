@@ -45,13 +45,14 @@ EPS = 0.01       # the viscosity term's 0.01 h² regulariser
 #   reach 0.55  DFSPH −0.74 % (−0.47 % at half the spacing), PCISPH −0.84 %, +0.2 % at the start
 #   reach 0.6   DFSPH +0.09 % (−0.06 % at half the spacing), +1.2 % at the start (the initial
 #               lattice at s/2 sits inside the contact); PCISPH diverged in its first step
-# 0.5 is kept: reaching 0.55 the small-amplitude sloshing of slosh_2d_water ran 4.9–6.0 %
-# short of linear theory against 3.2–3.8 % (test_frame's IMU step; its test allows 5 %; the
-# cause of the water model's short sloshing period is not known, docs/measurements.md). The
-# depth matters less to a robot carrying the tank than its sloshing period does.
+# 0.5 is kept: reaching 0.55 the small-amplitude sloshing of slosh_2d_water ran further short
+# of linear theory (test_frame's IMU step, its test allowing 5 %: 4.9–6.0 % against 3.2–3.8 %
+# by an undamped sinusoid fit, 4.90 % against 2.92 % by the decaying one it uses now). The
+# water near the walls falls behind the swing; what stiffens the small swings is not known
+# (docs/measurements.md, "The sloshing swing"). The depth matters less to a robot carrying
+# the tank than its sloshing period does.
 CONTACT = 0.5
 CONTACT_REACH = 0.5  # × the spacing s: one spacing from the wall's first layer of sites
-
 
 
 @njit(cache=True)
