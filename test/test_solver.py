@@ -35,12 +35,12 @@ def test_internal_forces_conserve_momentum(dim):
 
 def colliding_blocks_energy(density, stiffness=300.0, duration=0.3, reinit_steps=0):
     """Relative change of kinetic + elastic energy, (min, max) of E/E₀ − 1, while two 2D
-    blocks thrown at each other at 2 m/s collide and splash in zero gravity, in a tank so
+    blocks of 19 × 14 particles thrown at each other at 2 m/s collide and splash in zero gravity, in a tank so
     large that no particle reaches a wall: no viscosity, σ, walls or forcing act, so an
     exact pressure force conserves this energy. p ≥ 0, so the blocks start unstressed."""
     s = load_solver("dam_break_2d", {
         "tank": {"size": [3.6, 4.0]},
-        "fluid_blocks": [{"min": [1.3, 1.85], "max": [1.7, 2.15]}, {"min": [1.9, 1.85], "max": [2.3, 2.15]}],
+        "fluid_blocks": [{"min": [1.31, 1.86], "max": [1.69, 2.14]}, {"min": [1.91, 1.86], "max": [2.29, 2.14]}],
         "fluid": {"stiffness": stiffness, "viscosity": 0.0, "surface_tension": 0.0, "gravity": [0.0, 0.0]},
         "density": density, "negative_pressure": False, "density_reinit_steps": reinit_steps})
     s.velocities[:, 0] = np.where(s.positions[:, 0] < 1.8, 2.0, -2.0)
@@ -509,6 +509,21 @@ def test_a_droplet_touching_the_surface_joins_it():
     assert added < 0.8 * whole  # the part inside the water was left out
     s.advance(0.5)
     assert np.isfinite(s.positions).all() and s.max_compression() < 0.05
+
+
+@pytest.mark.parametrize("name", ["dam_break_mm_2d", "dam_break_mm_2d_water"])
+def test_a_block_written_in_rest_spacings_fills_to_its_faces(name):
+    """The lattice spacing, solved for ρ₀ from the kernel sum, lies 0.05 % off the rest
+    spacing 0.02 m here; Martin & Moyce's 0.2 × 0.4 m column still fills 10 × 20, so H = 2a
+    as the report compares (it filled 9 × 19 before: H/a = 2.11), none of it compressed
+    and the lattice no more than 5 % of a spacing past the block's faces."""
+    s = load_solver(name)
+    x, z = s.positions[:, 0], s.positions[:, 2]
+    a, H = x.max() - x.min() + s.spacing, z.max() - z.min() + s.spacing
+    assert s.n == 200 and abs(H / a - 2.0) < 1e-9 and abs(a - 0.2) < 0.05 * s.spacing
+    assert s.max_compression() < 1e-3
+    assert len(lattice_points(np.zeros(3), np.full(3, 2.96 * s.spacing), s.spacing, 3)) == 27
+    assert len(lattice_points(np.zeros(3), np.full(3, 2.94 * s.spacing), s.spacing, 3)) == 8
 
 
 def test_a_droplet_reaching_past_the_lid_is_moved_under_it():

@@ -55,19 +55,33 @@ def lattice_neighbours(dim, spacing, radius):
     return int((np.linalg.norm(offsets, axis=1) < radius).sum())
 
 
+# A box this share of a spacing short of its last row still gets it. The lattice spacing is
+# solved for ρ₀ from the kernel sum and lies a little off the rest spacing (m/ρ₀)^(1/dim)
+# (2D water: 0.020009 m against 0.02), so a block written in rest spacings, as a user writes
+# it, fell a hair short of each last row: Martin & Moyce's 0.2 × 0.4 m column filled 9 × 19
+# (a = 0.18 m, H = 0.38 m, H/a 2.11 and 15 % of its water gone) instead of 10 × 20.
+FILL_TOLERANCE = 0.05
+
+
+def lattice_count(extent, spacing):
+    """Rows of a lattice of ``spacing`` (m) that fit along ``extent`` (m), at least one; a lattice
+    up to ``FILL_TOLERANCE`` spacings longer than the extent counts as fitting."""
+    return max(1, int(extent / spacing + FILL_TOLERANCE))
+
+
 def lattice_points(lo, hi, spacing, dim, anchored=False):
-    """Points of a lattice of exactly ``spacing`` (m) inside the box [lo, hi] (3-vectors, m):
-    as many as fit, so the fluid starts at rest density, never compressed (stretching the
-    lattice to fill the box would start it up to 1/count compressed). Centred in the box, or
-    ``anchored`` half a spacing from its low faces (where walls in the sums expect the first
-    layer; the space left over is then on the high faces only)."""
+    """Points of a lattice of exactly ``spacing`` (m) filling the box [lo, hi] (3-vectors, m):
+    as many as fit (``lattice_count``), so the fluid starts at rest density, never compressed
+    (stretching the lattice to fill the box would start it up to 1/count compressed). Centred
+    in the box, or ``anchored`` half a spacing from its low faces (where walls in the sums
+    expect the first layer; the space left over is then on the high faces only)."""
     axes = []
     for k in range(3):
         if dim == 2 and k == 1:
             axes.append(np.zeros(1))
             continue
         extent = hi[k] - lo[k]
-        count = max(1, int(extent / spacing + 1e-9))
+        count = lattice_count(extent, spacing)
         margin = 0.0 if anchored else 0.5 * (extent - count * spacing)
         axes.append(lo[k] + margin + (np.arange(count) + 0.5) * spacing)
     grid = np.meshgrid(*axes, indexing="ij")

@@ -23,7 +23,7 @@ import numpy as np
 from . import dfsph, forces, integration, neighbours, pcisph, walls, wcsph
 from .cubic_spline import cubic_constant
 from .kernels import kernel_constants
-from .lattice import lattice_neighbours, lattice_points, lattice_spacing
+from .lattice import lattice_count, lattice_neighbours, lattice_points, lattice_spacing
 from .parameters import FluidParameters
 from .settings import PRESSURE_SOLVERS, SOLVERS_OF_KERNEL
 
@@ -539,7 +539,7 @@ class Solver:
     def rest_capacity(self):
         """Particles the tank holds at the lattice spacing: at most this many fit at rest density."""
         axes = (0, 1, 2) if self.dim == 3 else (0, 2)
-        return int(np.prod([int(self.scene.tank_size[a] / self.spacing + 1e-9) for a in axes]))
+        return int(np.prod([lattice_count(self.scene.tank_size[a], self.spacing) for a in axes]))
 
     def _inside(self, point, axes):
         return all(0.0 <= point[a] <= self.scene.tank_size[a] for a in axes)
