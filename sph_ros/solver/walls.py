@@ -47,7 +47,8 @@ EPS = 0.01       # the viscosity term's 0.01 h² regulariser
 #               lattice at s/2 sits inside the contact); PCISPH diverged in its first step
 # 0.5 is kept: reaching 0.55 the small-amplitude sloshing of slosh_2d_water ran further short
 # of linear theory (test_frame's IMU step, its test allowing 5 %: 4.9–6.0 % against 3.2–3.8 %
-# by an undamped sinusoid fit, 4.90 % against 2.92 % by the decaying one it uses now). The
+# by an undamped sinusoid fit, 4.90 % against 2.92 % by the decaying one it uses now; with the
+# block filling the tank wall to wall, 750 particles instead of 686, 6.05 % against 1.44 %). The
 # water near the walls falls behind the swing; what stiffens the small swings is not known
 # (docs/measurements.md, "The sloshing swing"). The depth matters less to a robot carrying
 # the tank than its sloshing period does.
