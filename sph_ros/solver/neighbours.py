@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 from numba.cpython.unsafe.numbers import trailing_zeros  # LLVM's cttz, as Numba's own integer code uses
 
 
@@ -109,7 +110,26 @@ def _counting_sort(cell, n, n_cells, cell_start, order):
 def permute_rows(source, order, n, target):
     """target[k] = source[order[k]] for the first n rows (a gather, race-free)."""
     for k in prange(n):
-        target[k] = source[order[k]]
+        _copy_row(source, order[k], target, k)
+
+
+def _copy_row(source, j, target, k):
+    """target[k] = source[j] (compiled by ``_copy_row_of``)."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(_copy_row, inline="always")
+def _copy_row_of(source, j, target, k):
+    """Element by element for a 2-D array: its rows assigned as slices cost 36 µs for 4536
+    rows of 3, against 11 (2 threads)."""
+    if source.ndim == 1:
+        def copy(source, j, target, k):
+            target[k] = source[j]
+    else:
+        def copy(source, j, target, k):
+            for a in range(source.shape[1]):
+                target[k, a] = source[j, a]
+    return copy
 
 
 def sort_by_cell(position, n, grid, cell, cell_start, order):
