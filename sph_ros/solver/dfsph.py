@@ -162,7 +162,9 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
     Σ_j m W(|x*_i − x*_j|), less the fluid's part of the prediction, ρ_i − ρ₀ F_i + Δt Σ_j
     (v*_i − v*_j)·m ∇W_ij (kg/m³; the walls' part is ρ₀ F(x*) in both). ``density`` holds
     ρ_i + the last ``offset``; both move to the new offset. In this pass rather than one of its
-    own, which read the same neighbours and velocities."""
+    own, which read the same neighbours and velocities. Each call without ``correct`` keeps x*
+    in ``predicted``, which the correcting call (always straight after one, no kick between)
+    reads: 3 loads a pair rather than 6."""
     total = 0.0
     largest = 0.0
     for i in prange(n):
@@ -173,22 +175,21 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
         for c in range(len(js)):
             j = js[c]
             rate += (vx - velocity[j, 0]) * ux[c] + (vy - velocity[j, 1]) * uy[c] + (vz - velocity[j, 2]) * uz[c]
-        if correct:
-            xi, yi, zi = position[i, 0] + dt * vx, position[i, 1] + dt * vy, position[i, 2] + dt * vz
+        if correct:  # x* of every particle is in ``predicted``, from the call before (the same v*)
+            xi, yi, zi = predicted[i, 0], predicted[i, 1], predicted[i, 2]
             summed = 0.0
             for c in range(len(js)):
                 j = js[c]
-                dx = xi - (position[j, 0] + dt * velocity[j, 0])
-                dy = yi - (position[j, 1] + dt * velocity[j, 1])
-                dz = zi - (position[j, 2] + dt * velocity[j, 2])
+                dx, dy, dz = xi - predicted[j, 0], yi - predicted[j, 1], zi - predicted[j, 2]
                 summed += cubic(math.sqrt(dx * dx + dy * dy + dz * dz), h, sigma)
             new = mass * summed - (density[i] - offset[i] - rest_density * wall_fraction[i] + dt * rate)
             density[i] += new - offset[i]
             offset[i] = new
         a = alpha[i]
-        if predict:
+        if not correct:
             for axis in range(3):
                 predicted[i, axis] = position[i, axis] + dt * velocity[i, axis]
+        if predict:
             f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
             rate += rest_density * (f - wall_fraction[i]) / dt
             kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2] = wx, wy, wz
