@@ -246,6 +246,54 @@ def test_the_density_solve_corrects_what_its_linearisation_misses(monkeypatch):
     assert dfsph.CORRECTIONS >= 1 and over[dfsph.CORRECTIONS] < 0.25 * over[0]
 
 
+def test_walls_linearised_between_iterations_stay_within_their_bound(monkeypatch):
+    """Between the density solve's iterations the walls' F(x*) is taken linearised about where
+    their tables were last read (``dfsph.LINEAR_REACH``: about 2·10⁻⁵ off at most). One solve from the
+    same state, with every F read off the tables and as shipped, of the 3D water dam break at
+    0.3 s (the column falling onto the floor and walls) and of hydrostatic_3d_water at 1 s: both
+    converge, the linearised one in no more iterations (where the error sits at the target
+    either may stop first: 7 and 5 at 0.3 s, 35 and 32 at 1 s, on 2026-12-23); then, with no correcting pass to read the
+    tables last (``CORRECTIONS`` 0), the linearised F at the last x* within 2.5·10⁻⁵ of the
+    tables' at every particle near a wall (1.1·10⁻⁵ at most, 2026-12-23)."""
+    for name, settle in (("dam_break_3d_water", 0.3), ("hydrostatic_3d_water", 1.0)):
+        s = load_solver(name)
+        s.advance(settle)
+        target, solved = _solve_twice(s, monkeypatch)
+        (it_exact, err_exact), (it_linear, err_linear) = solved.values()
+        assert it_linear <= it_exact + 1 and max(err_exact, err_linear) < target
+    monkeypatch.setattr(dfsph, "CORRECTIONS", 0)
+    s = load_solver("hydrostatic_3d_water")
+    s.advance(1.0)
+    _solve_twice(s, monkeypatch)
+    n, h = s.n, s.fluid.support_radius
+    _, tank, dim, table, inv_step, edges, corners = s.wall_args()
+    moved = np.linalg.norm(s._predicted[:n] - s._wall_reference[:n], axis=1)
+    near = np.array([walls.near_a_wall(x, tank, dim, h) for x in s._predicted[:n]])
+    linearised = np.flatnonzero(near & (moved > 0.0) & (moved <= dfsph.LINEAR_REACH * s.spacing))
+    assert len(linearised) > 0.5 * near.sum() > 0
+    off = [abs(s._reference_wall_fraction[i] + s._predicted_wall_gradient[i] @ (s._predicted[i] - s._wall_reference[i])
+               - walls.wall_density(s._predicted[i], tank, dim, table, inv_step, h, edges, corners)[0])
+           for i in linearised]
+    assert max(off) <= 2.5e-5
+
+
+def _solve_twice(s, monkeypatch):
+    """The density solve's target and {LINEAR_REACH: (iterations, mean error)} of that solve
+    for the step about to start, with the walls read off the tables at every iteration (0) and
+    as shipped, from the same v* and warm start (the arrays left as the second left them)."""
+    n, dt = s.n, s._next_dt()
+    target = dfsph.density_target(s)
+    kappa = s._kappa_density[:n].copy()
+    dfsph.integration.kick(s._velocity, s._accel, n, dt, s._velocity)
+    start = s._velocity[:n].copy()
+    solved = {}
+    for reach in (0.0, dfsph.LINEAR_REACH):
+        monkeypatch.setattr(dfsph, "LINEAR_REACH", reach)
+        s._velocity[:n], s._kappa_density[:n] = start, kappa
+        solved[reach] = dfsph._solve(s, dt, s._kappa_density, divergence=False, target=target)
+    return target, solved
+
+
 def test_water_at_rest_settles(water_at_rest):
     """XSPH (``dfsph.xsph``) damps the particle-scale motion the physical viscosity cannot
     reach at this resolution. Measured after 6 s (2026-12-17, Δt ≤ 1/60 s): kinetic energy

@@ -141,7 +141,7 @@ SURFACE_NEIGHBOURS = {3: 20, 2: 7}
 def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
               alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
               tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
-              correct, mass, sigma, offset):
+              correct, mass, sigma, offset, refresh, wall_reference, reference_fraction, linear_reach):
     """One iteration's κ (m²/s²) into ``kappa`` and κ/ρ into ``kappa_ratio``, from the rate of
     density change of the current v*, Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + the walls';
     κ is the error's Jacobi step scaled by ``relaxation`` ω. Returns the mean and the largest
@@ -155,7 +155,11 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
     with ∇F(x*) into ``kick_gradient`` (the kick's wall term) and α at x*,
     ρ_i / (|Σ m ∇W + ρ₀ ∇F(x*)|² + Σ |m ∇W|²). A particle moving at 3 m/s crosses the walls'
     contact term (``walls.CONTACT``, half a spacing deep) within one step, where the gradient
-    at x does not see it (+95 % compression in the 2D dam break).
+    at x does not see it (+95 % compression in the 2D dam break). F(x*) and ∇F(x*) are read off
+    the tables at ``refresh`` (the solve's first call, the correcting one), wherever x* has
+    moved more than ``linear_reach`` m from where they were last read (``wall_reference``,
+    with F there in ``reference_fraction``) and within that of a plane (F has a kink at
+    it); elsewhere F is taken linearised about that point and ∇F as there (``LINEAR_REACH``).
 
     With ``correct`` (the density solve, once converged: ``CORRECTIONS``) ρ* first takes what
     the linear prediction misses, the kernel sum at the predicted positions x* = x + Δt v*,
@@ -190,9 +194,20 @@ def stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pa
             for axis in range(3):
                 predicted[i, axis] = position[i, axis] + dt * velocity[i, axis]
         if predict:
-            f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
+            dx = predicted[i, 0] - wall_reference[i, 0]
+            dy = predicted[i, 1] - wall_reference[i, 1]
+            dz = predicted[i, 2] - wall_reference[i, 2]
+            if (refresh or dx * dx + dy * dy + dz * dz > linear_reach * linear_reach
+                    or near_a_wall(predicted[i], tank, dim, linear_reach)):
+                f, wx, wy, wz = wall_density(predicted[i], tank, dim, table, inv_step, h, edges, corners)
+                kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2] = wx, wy, wz
+                for axis in range(3):
+                    wall_reference[i, axis] = predicted[i, axis]
+                reference_fraction[i] = f
+            else:
+                wx, wy, wz = kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2]
+                f = reference_fraction[i] + wx * dx + wy * dy + wz * dz
             rate += rest_density * (f - wall_fraction[i]) / dt
-            kick_gradient[i, 0], kick_gradient[i, 1], kick_gradient[i, 2] = wx, wy, wz
             a = factor(density[i], fluid_gradient[i, 0] + rest_density * wx, fluid_gradient[i, 1] + rest_density * wy,
                        fluid_gradient[i, 2] + rest_density * wz, gradient_squares[i])
         else:
@@ -289,6 +304,15 @@ def nonpressure_accelerations(position, velocity, density, n, neighbour_list, st
 # NONLINEAR_BOUND (Δt |v|max / h)² (measured up to 1.46 ×, 0–12 s of that dam break): it is not
 # computed where that bound is under NONLINEAR_SKIP × the largest compression allowed (at rest).
 CORRECTIONS = 1
+# Between the density solve's iterations x* moves only by the pressure kicks; within LINEAR_REACH
+# spacings s of where the walls' tables were last read (and as far from every plane) F is taken
+# linearised, F(x*_ref) + ∇F·Δx*: off by about max|F''| Δx* (Δx* + table step)/2 ≈ 2·10⁻⁵
+# (max|F''| = 5.07/s², at the contact's reach; the tables' step h/1024 ≈ Δx* here; a scan of
+# 40 000 random points within 1.5 h of the planes, edges and corners read 2.1·10⁻⁵ at most),
+# a tenth of the rest target η. It saves the tables' reads in most iterations (4536 particles of
+# the 3D water dam break at 6 s, one solve of 29 iterations: 17.9 → 16.5 ms; at 0.3 s, 6
+# iterations: 4.04 → 3.84 ms)
+LINEAR_REACH = 0.002
 NONLINEAR_BOUND = 2.0
 NONLINEAR_SKIP = 0.25
 WARM_START = 0.5  # share of the last step's Σκ a solve starts from (as SPlisHSPlasH's DFSPH)
@@ -322,7 +346,7 @@ def _solve(s, dt, kappa_sum, divergence, target=None):
                     math.inf if divergence else settings.max_density_error,
                     settings.divergence_min_iterations if divergence else settings.min_iterations,
                     settings.max_iterations, 0 if divergence else CORRECTIONS, fl.particle_mass, s.kernel_sigma,
-                    s._scratch1)
+                    s._scratch1, s._wall_reference, s._reference_wall_fraction, LINEAR_REACH * s.spacing)
 
 
 def density_target(s):
@@ -340,7 +364,8 @@ def density_target(s):
 def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient, rest_density, density,
              alpha, wall_gradient, dt, divergence, surface, predict, wall_fraction, fluid_gradient, gradient_squares,
              tank, dim, table, inv_step, h, edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
-             kappa_sum, warm, target, largest_allowed, least, most, corrections, mass, sigma, offset):
+             kappa_sum, warm, target, largest_allowed, least, most, corrections, mass, sigma, offset, wall_reference,
+             reference_fraction, linear_reach):
     """``_solve``'s iterations, compiled: the warm start (``warm`` × Σκ) applied, then
     ``stiffness`` and ``pressure_kick`` until the mean error is below ``target`` and the
     largest at most ``largest_allowed`` after at least ``least`` iterations, or ``most``;
@@ -358,11 +383,13 @@ def _iterate(position, velocity, n, neighbour_list, stride, neighbour_count, pai
     if corrections:
         offset[:n] = 0.0
     while True:
+        refresh = correct or iteration == 0  # the walls read off their tables (``LINEAR_REACH``)
         error, largest = stiffness(position, velocity, n, neighbour_list, stride, neighbour_count, pair_gradient,
                                    rest_density, density, alpha, wall_gradient, dt, divergence, surface, predict,
                                    wall_fraction, fluid_gradient, gradient_squares, tank, dim, table, inv_step, h,
                                    edges, corners, predicted, kick_gradient, kappa, kappa_ratio, relaxation,
-                                   correct, mass, sigma, offset)
+                                   correct, mass, sigma, offset, refresh, wall_reference,
+                                   reference_fraction, linear_reach)
         correct = False
         done = (iteration >= least and error < target and largest <= largest_allowed) or iteration >= most
         if done and corrected < corrections:

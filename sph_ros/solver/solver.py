@@ -181,16 +181,17 @@ def check_fluid_change(scene, fluid, changes) -> FluidParameters:
 # per-particle arrays only DFSPH (the cubic spline) or only WCSPH/PCISPH (Müller's kernels) use
 DFSPH_ARRAYS = frozenset({"_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient", "_alpha", "_kappa_density",
                           "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
-                          "_backup_kappa_density", "_backup_kappa_divergence"})
+                          "_backup_kappa_density", "_backup_kappa_divergence", "_wall_reference",
+                          "_reference_wall_fraction"})
 THESIS_ARRAYS = frozenset({"_velocity_est", "_volume"})
 PCISPH_ARRAYS = frozenset({"_accel_pressure", "_accel_np", "_no_pressure", "_predicted_density", "_compression"})
 VECTOR_ARRAYS = ("_position", "_velocity", "_accel", "_scratch3", "_velocity_est", "_backup_position",
                  "_backup_velocity", "_backup_accel", "_accel_pressure", "_accel_np", "_predicted",
-                 "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient")
+                 "_drift_velocity", "_wall_gradient", "_predicted_wall_gradient", "_fluid_gradient", "_wall_reference")
 SCALAR_ARRAYS = ("_density", "_pressure", "_pressure_term", "_volume", "_no_pressure", "_alpha",
                  "_kappa_density", "_kappa_divergence", "_wall_fraction", "_gradient_squares", "_kappa_ratio",
                  "_predicted_density", "_compression", "_scratch1", "_backup_density", "_backup_kappa_density",
-                 "_backup_kappa_divergence")
+                 "_backup_kappa_divergence", "_reference_wall_fraction")
 # int32: particle ids (uint32 in the cloud; their scratch also holds the sort's cells), neighbour counts, rows
 INDEX_ARRAYS = ("_ids", "_scratch_ids", "_neighbour_count", "_order")
 
