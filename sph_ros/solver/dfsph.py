@@ -310,8 +310,8 @@ CORRECTIONS = 1
 # (max|F''| = 5.07/s², at the contact's reach; the tables' step h/1024 ≈ Δx* here; a scan of
 # 40 000 random points within 1.5 h of the planes, edges and corners read 2.1·10⁻⁵ at most),
 # a tenth of the rest target η. It saves the tables' reads in most iterations (4536 particles of
-# the 3D water dam break at 6 s, one solve of 29 iterations: 17.9 → 16.5 ms; at 0.3 s, 6
-# iterations: 4.04 → 3.84 ms)
+# the 3D water dam break, one solve from the same state, best of 9: at 0.3 s 3.22 → 3.02 ms in
+# 5 iterations, at 3 s 12.46 → 12.12 ms in 22, at 6 s 9.07 → 8.73 ms in 29; 2026-12-23)
 LINEAR_REACH = 0.002
 NONLINEAR_BOUND = 2.0
 NONLINEAR_SKIP = 0.25
